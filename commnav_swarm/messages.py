@@ -1,0 +1,167 @@
+"""Every message the swarm exchanges: one msgspec struct each, giving the wire codec, validation and JSON Schema.
+
+The wire format is JSON (msgspec): any Zenoh client in any language can decode it, the bytes go into MCAP unchanged
+with message encoding ``json``, and the schema from :func:`json_schema` goes in beside them (encoding
+``jsonschema``), so Foxglove and ``mcap`` readers can decode every channel. Every message carries ``step`` (the
+index k it belongs to) and ``sender`` (the node name), and a ``type`` tag, so a valid message of the wrong type is
+rejected by :func:`decode` instead of being misread.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, ClassVar, TypeVar
+
+import msgspec
+
+Step = Annotated[int, msgspec.Meta(ge=0)]
+RobotId = Annotated[int, msgspec.Meta(ge=0)]
+Point = tuple[float, float]
+Matrix2 = tuple[tuple[float, float], tuple[float, float]]
+NodeName = Annotated[str, msgspec.Meta(min_length=1, max_length=64)]
+
+MAX_PAYLOAD_BYTES = 1 << 20
+"""Payloads above this are rejected before decoding (a robot's largest honest message is a few kB)."""
+
+
+class Message(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True, tag_field="type", tag=True):
+    """Fields every message carries."""
+
+    step: Step
+    sender: NodeName
+    description: ClassVar[str] = ""
+
+
+class Tick(Message, kw_only=True):
+    """World → all, opens step k: the clock and the ground truth physical sensors read (target, robot bodies)."""
+
+    description: ClassVar[str] = "step k begins: time, true target, live robots and their true positions"
+    t_s: float
+    target_m: Point
+    robots: tuple[RobotId, ...]
+    positions_m: tuple[Point, ...]
+
+
+class Measurement(Message, kw_only=True):
+    """Robot → base (centralized, Eq. 4): the raw target measurement and the robot's own position."""
+
+    description: ClassVar[str] = "raw target measurement z_j and robot position q_j"
+    robot: RobotId
+    position_m: Point
+    z_m: Point
+
+
+class LocalEstimate(Message, kw_only=True):
+    """Robot → base (decentralized): the robot's local information-filter posterior (y_j, Y_j)."""
+
+    description: ClassVar[str] = "local information filter posterior y_j [1/m], Y_j [1/m^2]"
+    robot: RobotId
+    position_m: Point
+    y: Point
+    Y: Matrix2
+
+
+class Control(Message, kw_only=True):
+    """Base → robot (centralized): the step u_j of the navigation function (Eq. 16–17)."""
+
+    description: ClassVar[str] = "control step u_j for robot j"
+    robot: RobotId
+    u_m: Point
+
+
+class Beacon(Message, kw_only=True):
+    """Robot → robots (decentralized): position and radius, for obstacle avoidance among neighbours (Eq. 18)."""
+
+    description: ClassVar[str] = "robot position and radius broadcast to neighbours"
+    robot: RobotId
+    position_m: Point
+    radius_m: float
+
+
+class LinkDecision(Message, kw_only=True):
+    """Channel proxy → all: what happened to one packet, so that every drop is auditable."""
+
+    description: ClassVar[str] = "one packet's sampled SNR and the receiver's keep/drop decision"
+    src: NodeName
+    dst: NodeName
+    kind: NodeName
+    mean_snr_db: float
+    snr_db: float
+    threshold_db: float
+    delivered: bool
+
+
+class Estimate(Message, kw_only=True):
+    """Base → all: the fused target estimate after step k and the connected set N_b[k]."""
+
+    description: ClassVar[str] = "fused target estimate, covariance and connected set N_b[k]"
+    estimate_m: Point
+    covariance_m2: Matrix2
+    connected: tuple[RobotId, ...]
+
+
+class RobotReport(Message, kw_only=True):
+    """Robot → world, closes the robot's step k: its new position q_j[k+1] and what drove the move."""
+
+    description: ClassVar[str] = "robot's position after step k, whether it was controlled, its neighbour set"
+    robot: RobotId
+    position_m: Point
+    controlled: bool
+    neighbours: tuple[RobotId, ...]
+    estimate_m: Point | None = None
+
+
+class NodeEvent(Message, kw_only=True):
+    """Any node → all: lifecycle and fault events (joined, left, lost, rejected input), for the log."""
+
+    description: ClassVar[str] = "node lifecycle or fault event"
+    event: NodeName
+    node: NodeName
+    detail: str = ""
+
+
+MESSAGE_TYPES: tuple[type[Message], ...] = (
+    Tick,
+    Measurement,
+    LocalEstimate,
+    Control,
+    Beacon,
+    LinkDecision,
+    Estimate,
+    RobotReport,
+    NodeEvent,
+)
+
+M = TypeVar("M", bound=Message)
+_encoder = msgspec.json.Encoder()
+_decoders: dict[type, msgspec.json.Decoder[Any]] = {t: msgspec.json.Decoder(t) for t in MESSAGE_TYPES}
+
+
+class RejectedMessage(ValueError):
+    """Incoming bytes that are not a valid message of the expected type; ``reason`` is a short category."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+        self.detail = detail
+
+
+def encode(msg: Message) -> bytes:
+    return _encoder.encode(msg)
+
+
+def decode(data: bytes | memoryview, expected: type[M]) -> M:
+    """Decode and validate bytes as ``expected``; raise RejectedMessage (never anything else) on bad input."""
+    if len(data) > MAX_PAYLOAD_BYTES:
+        raise RejectedMessage("oversize", f"{len(data)} bytes > {MAX_PAYLOAD_BYTES}")
+    try:
+        return _decoders[expected].decode(data)
+    except msgspec.ValidationError as exc:
+        reason = "wrong_type" if "`type`" in str(exc) else "invalid"
+        raise RejectedMessage(reason, str(exc)) from None
+    except msgspec.DecodeError as exc:
+        raise RejectedMessage("malformed", str(exc)) from None
+
+
+def json_schema(t: type[Message]) -> dict[str, Any]:
+    """The JSON Schema of one message type (written into MCAP beside its channel)."""
+    return msgspec.json.schema(t)

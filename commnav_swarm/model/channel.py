@@ -1,0 +1,248 @@
+"""The wireless channel: path loss, shadowing and Rician multipath (Eq. 9–10), SNR maps, packet-dropping receivers.
+
+Average SNR of a link (Eq. 10), in dB::
+
+    γ̄ = γ0 − 10 n_p log10(max(d, d0)) − Σ_o A_o [line of sight crosses obstacle o] + s(q)
+
+The obstacle term is the paper's "sum of the degradations caused by the obstacles"; ``s(q)`` is an optional
+zero-mean Gaussian field in dB with exponential spatial correlation (Gudmundson's model), sampled once per run by
+circulant embedding. Base-station links use γ0 = ``gamma0_db`` and the field; robot–robot links use
+``robot_gamma0_db`` and no field (the field is a map of positions relative to the fixed base).
+
+The instantaneous SNR γ = γ̄·g, with g the power gain of a Rician channel of K-factor K normalised to E[g] = 1, has
+exactly the pdf of Eq. 9: ``γ·2(K+1)/γ̄`` is non-central χ² with 2 degrees of freedom and non-centrality 2K.
+Multipath on base links is either a *static* spatial field (one gain per map cell, fixed for the run: the "noisy
+map" of Fig. 5) or drawn afresh per packet; robot–robot links always draw per packet. A draw is keyed by the
+unordered link and the step, so both directions of a link see the same SNR in a step (the paper's footnote 2).
+
+A packet-dropping receiver keeps a packet iff γ > γ_t (γ_r for robot–robot links).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from commnav_swarm.model.keyed_random import Purpose, field_generator, link_id, normals
+
+BASE_NODE = -1
+"""Node id of the base station in link keys; robots are 0..N−1."""
+
+MULTIPATH_MODES = ("none", "static_field", "per_packet")
+KNOWLEDGE_MODES = ("exact", "no_multipath")
+
+
+@dataclass(frozen=True, slots=True)
+class ChannelParams:
+    """Everything the channel needs; see the module docstring for the model."""
+
+    base_m: tuple[float, float]
+    workspace_radius_m: float
+    gamma0_db: float
+    robot_gamma0_db: float
+    path_loss_exponent: float
+    reference_distance_m: float
+    obstacle_centers_m: tuple[tuple[float, float], ...]
+    obstacle_radii_m: tuple[float, ...]
+    obstacle_attenuation_db: tuple[float, ...]
+    shadowing_sigma_db: float
+    decorrelation_distance_m: float
+    rician_k_base: float
+    rician_k_robot: float
+    multipath: str
+    base_threshold_db: float
+    robot_threshold_db: float
+    knowledge: str
+    map_resolution_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class Grid:
+    """Square grid of cell centres covering [−R, R]²; ``axis_m[i]`` is the i-th centre on both axes."""
+
+    axis_m: np.ndarray
+    resolution_m: float
+
+    @classmethod
+    def covering(cls, radius_m: float, resolution_m: float) -> Grid:
+        n = math.ceil(2.0 * radius_m / resolution_m)
+        return cls(-radius_m + resolution_m * (np.arange(n) + 0.5), resolution_m)
+
+    @property
+    def points_m(self) -> np.ndarray:
+        """All cell centres, shape (n, n, 2), indexed [row = y, column = x]."""
+        xx, yy = np.meshgrid(self.axis_m, self.axis_m)
+        return np.stack([xx, yy], axis=-1)
+
+    def fractional_index(self, points_m: np.ndarray) -> np.ndarray:
+        """(row, col) fractional indices of points, shape (2, P), for interpolation."""
+        p = np.atleast_2d(points_m)
+        origin = self.axis_m[0]
+        return np.stack([(p[:, 1] - origin) / self.resolution_m, (p[:, 0] - origin) / self.resolution_m])
+
+    def cell_index(self, points_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(row, col) of the cell containing each point, clipped to the grid."""
+        f = np.rint(self.fractional_index(points_m)).astype(np.intp)
+        n = self.axis_m.size - 1
+        return np.clip(f[0], 0, n), np.clip(f[1], 0, n)
+
+
+def correlated_shadowing_db(grid: Grid, sigma_db: float, decorrelation_m: float, seed: int) -> np.ndarray:
+    """A zero-mean Gaussian field with covariance σ² exp(−d/d_c) on the grid (Gudmundson), by circulant embedding.
+
+    The covariance is laid on a periodic grid twice the size, so its FFT is the spectrum of a circulant matrix; the
+    real part of the FFT of √(spectrum)·complex white noise is then an exact sample (negative eigenvalues from the
+    embedding are clipped to zero, a negligible error for d_c much smaller than the grid).
+    """
+    n = grid.axis_m.size
+    if sigma_db == 0.0:
+        return np.zeros((n, n))
+    m = 2 * n
+    lag = np.minimum(np.arange(m), m - np.arange(m)) * grid.resolution_m
+    dist = np.hypot(lag[:, None], lag[None, :])
+    spectrum = np.fft.fft2(sigma_db**2 * np.exp(-dist / decorrelation_m)).real
+    rng = field_generator(seed, Purpose.SHADOWING_FIELD)
+    white = rng.standard_normal((m, m)) + 1j * rng.standard_normal((m, m))
+    field = np.fft.fft2(np.sqrt(np.clip(spectrum, 0.0, None) / (m * m)) * white)
+    return field.real[:n, :n]
+
+
+def rician_gain(k_factor: float, n1: np.ndarray | float, n2: np.ndarray | float) -> np.ndarray | float:
+    """Unit-mean power gain |h|² of a Rician channel from two standard normals (Eq. 9 up to the mean γ̄).
+
+    h = √(K/(K+1)) + (n1 + i n2)/√(2(K+1)); for K = 0 this is Rayleigh (exponential power gain).
+    """
+    los = math.sqrt(k_factor / (k_factor + 1.0))
+    scale = 1.0 / math.sqrt(2.0 * (k_factor + 1.0))
+    return (los + scale * n1) ** 2 + (scale * n2) ** 2
+
+
+def los_attenuation_db(a_m: np.ndarray, b_m: np.ndarray, p: ChannelParams) -> np.ndarray:
+    """Σ of obstacle attenuations whose disc the segment a→b crosses; a, b of shape (P, 2), result (P,)."""
+    if not p.obstacle_centers_m:
+        return np.zeros(len(a_m))
+    c = np.asarray(p.obstacle_centers_m)[None, :, :]  # (1, M, 2)
+    a = a_m[:, None, :]
+    ab = (b_m - a_m)[:, None, :]
+    len2 = np.maximum((ab * ab).sum(axis=-1), 1e-18)
+    t = np.minimum(np.maximum(((c - a) * ab).sum(axis=-1) / len2, 0.0), 1.0)
+    off = a + t[..., None] * ab - c
+    blocked = (off * off).sum(axis=-1) < np.square(p.obstacle_radii_m)[None, :]
+    return blocked @ np.asarray(p.obstacle_attenuation_db, dtype=float)
+
+
+class ChannelModel:
+    """The true channel of one run (fields drawn once from the seed) and the map the nodes believe.
+
+    Pure and deterministic: every process that builds it from the same scenario and seed gets identical fields.
+    """
+
+    def __init__(self, params: ChannelParams, seed: int) -> None:
+        self.params = params
+        self.seed = seed
+        self.grid = Grid.covering(params.workspace_radius_m, params.map_resolution_m)
+        self.shadowing_db = correlated_shadowing_db(
+            self.grid, params.shadowing_sigma_db, params.decorrelation_distance_m, seed
+        )
+        n = self.grid.axis_m.size
+        if params.multipath == "static_field":
+            rng = field_generator(seed, Purpose.MULTIPATH_FIELD)
+            gain = rician_gain(params.rician_k_base, rng.standard_normal((n, n)), rng.standard_normal((n, n)))
+            self.multipath_db = 10.0 * np.log10(np.maximum(gain, 1e-300))
+        else:
+            self.multipath_db = np.zeros((n, n))
+        self._base = np.asarray(params.base_m, dtype=float)
+        self._memo: tuple[tuple, tuple[np.ndarray, np.ndarray]] | None = None
+
+    # --- average SNR (Eq. 10) -------------------------------------------------------------------------------
+
+    def path_loss_db(self, d_m: np.ndarray) -> np.ndarray:
+        """10 n_p log10(max(d, d0)): the distance-dependent part of Eq. 10 (d0 keeps it finite at the antenna)."""
+        return 10.0 * self.params.path_loss_exponent * np.log10(np.maximum(d_m, self.params.reference_distance_m))
+
+    def base_mean_snr_db(self, points_m: np.ndarray) -> np.ndarray:
+        """γ̄_b of Eq. 10 at robot positions ``points_m`` (P, 2): path loss, obstacle shadowing and the field."""
+        pts = np.atleast_2d(np.asarray(points_m, dtype=float))
+        base = np.broadcast_to(self._base, pts.shape)
+        rel = pts - base
+        d = np.sqrt((rel * rel).sum(axis=-1))
+        snr = self.params.gamma0_db - self.path_loss_db(d) - los_attenuation_db(base, pts, self.params)
+        if self.params.shadowing_sigma_db > 0.0:
+            idx = self.grid.fractional_index(pts)
+            snr += ndimage.map_coordinates(self.shadowing_db, idx, order=1, mode="nearest")
+        return snr
+
+    def robot_mean_snr_db(self, a_m: np.ndarray, b_m: np.ndarray) -> np.ndarray:
+        """γ̄ of robot–robot links between rows of ``a_m`` and ``b_m`` (P, 2)."""
+        a = np.atleast_2d(np.asarray(a_m, dtype=float))
+        b = np.atleast_2d(np.asarray(b_m, dtype=float))
+        rel = a - b
+        d = np.sqrt((rel * rel).sum(axis=-1))
+        return self.params.robot_gamma0_db - self.path_loss_db(d) - los_attenuation_db(a, b, self.params)
+
+    # --- instantaneous SNR (Eq. 9) --------------------------------------------------------------------------
+
+    def fading_db(self, node_a: int, node_b: int, step: int, k_factor: float) -> float:
+        """10 log10 g of one per-packet Rician draw, keyed by the unordered link and the step."""
+        lo, hi = link_id(node_a, node_b)
+        n1, n2 = normals(self.seed, Purpose.FADING, lo, hi, step, 2)
+        return 10.0 * math.log10(max(rician_gain(k_factor, n1, n2), 1e-300))
+
+    def base_snr_db(self, robots: list[int], points_m: np.ndarray, step: int) -> tuple[np.ndarray, np.ndarray]:
+        """(mean, instantaneous) SNR in dB of the links between the base and ``robots`` at ``points_m``.
+
+        Both directions of a link in a step see the same value; the last query is memoised because the downlink
+        of a step asks exactly what its uplink asked.
+        """
+        memo_key = (step, tuple(robots), np.asarray(points_m, dtype=float).tobytes())
+        if self._memo is not None and self._memo[0] == memo_key:
+            return self._memo[1]
+        result = self._base_snr_db(robots, points_m, step)
+        self._memo = (memo_key, result)
+        return result
+
+    def _base_snr_db(self, robots: list[int], points_m: np.ndarray, step: int) -> tuple[np.ndarray, np.ndarray]:
+        mean = self.base_mean_snr_db(points_m)
+        mode = self.params.multipath
+        if mode == "static_field":
+            rows, cols = self.grid.cell_index(np.atleast_2d(points_m))
+            return mean, mean + self.multipath_db[rows, cols]
+        if mode == "per_packet":
+            k = self.params.rician_k_base
+            fade = np.array([self.fading_db(BASE_NODE, j, step, k) for j in robots])
+            return mean, mean + fade
+        return mean, mean.copy()
+
+    def robot_snr_db(
+        self, pairs: list[tuple[int, int]], a_m: np.ndarray, b_m: np.ndarray, step: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(mean, instantaneous) SNR in dB of robot–robot links ``pairs`` with endpoints ``a_m``, ``b_m``."""
+        mean = self.robot_mean_snr_db(a_m, b_m)
+        if self.params.multipath == "none":
+            return mean, mean.copy()
+        k = self.params.rician_k_robot
+        return mean, mean + np.array([self.fading_db(i, j, step, k) for i, j in pairs])
+
+    # --- maps -----------------------------------------------------------------------------------------------
+
+    def mean_map_db(self) -> np.ndarray:
+        """γ̄_b over the grid (no multipath): the map a base that cannot estimate multipath believes."""
+        pts = self.grid.points_m.reshape(-1, 2)
+        return self.base_mean_snr_db(pts).reshape(self.shadowing_db.shape)
+
+    def true_map_db(self) -> np.ndarray:
+        """The SNR a robot standing in each cell really has to the base (mean map plus a static multipath field;
+        for per-packet multipath this is the mean, since the instantaneous value changes every packet)."""
+        return self.mean_map_db() + self.multipath_db
+
+    def believed_map_db(self) -> np.ndarray:
+        """The map the base and robots plan with: the true map (``exact``) or the mean map (``no_multipath``)."""
+        return self.true_map_db() if self.params.knowledge == "exact" else self.mean_map_db()
+
+
+def delivered(snr_db: np.ndarray | float, threshold_db: float) -> np.ndarray | bool:
+    """Packet-dropping receiver: a packet survives iff its instantaneous SNR exceeds the threshold (Eq. 11)."""
+    return np.asarray(snr_db) > threshold_db

@@ -1,0 +1,112 @@
+"""Workspace geometry: the safe communication region Λ > 0 (Eq. 11) and its conservative disc approximation.
+
+The safe region is where the *believed* SNR to the base exceeds γ_t. Its boundary is ragged, so (as in the paper)
+it is replaced by a disc (centre q_0, radius r_c) that lies inside the safe region and the workspace, contains every
+robot's initial disc and the target's start, and has each obstacle either wholly inside (those are the M' obstacles
+that enter β, Eq. 12–13) or wholly outside. Obstacle interiors count as allowed for the disc, since β keeps robots
+out of them.
+
+The largest admissible disc is found with a Euclidean distance transform (scipy): at every cell it gives the radius
+of the largest disc centred there that avoids every unsafe cell; obstacles straddling that disc shrink it; the
+admissible centre with the largest radius wins.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+
+@dataclass(frozen=True, slots=True)
+class SafeDisc:
+    """The disc approximation of the safe region, and the obstacles (indices into the scenario's) inside it."""
+
+    center_m: tuple[float, float]
+    radius_m: float
+    obstacles_inside: tuple[int, ...]
+
+
+class NoSafeDiscError(ValueError):
+    """No disc inside the believed safe region contains all the required discs."""
+
+
+def safe_disc(
+    grid_points_m: np.ndarray,
+    resolution_m: float,
+    safe_mask: np.ndarray,
+    workspace_radius_m: float,
+    obstacle_centers_m: np.ndarray,
+    obstacle_radii_m: np.ndarray,
+    required_centers_m: np.ndarray,
+    required_radii_m: np.ndarray,
+    clearance_m: float,
+) -> SafeDisc:
+    """The largest disc inside the safe region (plus obstacle interiors) containing all required discs.
+
+    grid_points_m: (n, n, 2) cell centres; safe_mask: (n, n) cells where the believed SNR exceeds γ_t.
+    required_*: discs that must lie inside (robots' initial discs; the target start with radius 0).
+    clearance_m: gap kept between the disc edge and straddled obstacles or required discs.
+    Raises NoSafeDiscError naming the reason when no centre qualifies.
+    """
+    centers = np.asarray(obstacle_centers_m, dtype=float).reshape(-1, 2)
+    radii = np.asarray(obstacle_radii_m, dtype=float).reshape(-1)
+    r_cell = np.linalg.norm(grid_points_m, axis=-1)
+    in_obstacle = np.zeros(safe_mask.shape, dtype=bool)
+    for c, r in zip(centers, radii, strict=True):
+        in_obstacle |= np.linalg.norm(grid_points_m - c, axis=-1) < r
+    allowed = (safe_mask | in_obstacle) & (r_cell < workspace_radius_m)
+    # Distance to the nearest disallowed cell centre, less one cell so that the disc edge never covers one.
+    radius = ndimage.distance_transform_edt(allowed, sampling=resolution_m) - resolution_m
+    radius = np.minimum(radius, workspace_radius_m - r_cell)
+    # Obstacles that would straddle the disc edge shrink it to pass outside them; repeat until stable (shrinking
+    # can only turn a straddled obstacle into an outside one, so this ends within M passes).
+    for _ in range(len(radii) + 1):
+        changed = False
+        for c, r in zip(centers, radii, strict=True):
+            d = np.linalg.norm(grid_points_m - c, axis=-1)
+            straddles = (radius > d - r - clearance_m) & (radius < d + r + clearance_m)
+            if np.any(straddles):
+                radius = np.where(straddles, d - r - clearance_m, radius)
+                changed = True
+        if not changed:
+            break
+    need = np.zeros(safe_mask.shape)
+    for c, r in zip(np.asarray(required_centers_m, dtype=float), np.asarray(required_radii_m, dtype=float), strict=True):
+        need = np.maximum(need, np.linalg.norm(grid_points_m - c, axis=-1) + r + clearance_m)
+    feasible = radius >= need
+    if not np.any(feasible):
+        raise NoSafeDiscError(
+            "no disc inside the believed safe region (SNR above the base threshold) contains every robot and "
+            "the target start; move them closer to the base, lower channel.base_threshold_db or raise gamma0_db"
+        )
+    score = np.where(feasible, radius, -np.inf)
+    row, col = np.unravel_index(int(np.argmax(score)), score.shape)
+    center = grid_points_m[row, col]
+    r_c = float(radius[row, col])
+    inside = tuple(
+        i for i, (c, r) in enumerate(zip(centers, radii, strict=True)) if np.linalg.norm(c - center) + r < r_c
+    )
+    return SafeDisc((float(center[0]), float(center[1])), r_c, inside)
+
+
+def clearances_m(
+    positions_m: np.ndarray,
+    radii_m: np.ndarray,
+    obstacle_centers_m: np.ndarray,
+    obstacle_radii_m: np.ndarray,
+    workspace_radius_m: float,
+) -> float:
+    """Smallest gap between any two robots, a robot and an obstacle, or a robot and the workspace edge [m]."""
+    q = np.asarray(positions_m, dtype=float)
+    r = np.asarray(radii_m, dtype=float)
+    gaps = [workspace_radius_m - np.linalg.norm(q, axis=1) - r]
+    if len(q) > 1:
+        i, j = np.triu_indices(len(q), 1)
+        gaps.append(np.linalg.norm(q[i] - q[j], axis=1) - r[i] - r[j])
+    oc = np.asarray(obstacle_centers_m, dtype=float).reshape(-1, 2)
+    if len(oc):
+        d = np.linalg.norm(q[:, None, :] - oc[None, :, :], axis=-1)
+        gaps.append((d - r[:, None] - np.asarray(obstacle_radii_m)[None, :]).ravel())
+    return float(min(np.min(g) for g in gaps))

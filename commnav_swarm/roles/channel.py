@@ -1,0 +1,95 @@
+"""The channel-proxy role: sample each packet's instantaneous SNR from the true channel, keep or drop it.
+
+Base links (one end is the base) use K_b and γ_t; robot–robot links use K_r and γ_r. The SNR is evaluated at the
+endpoints' true positions at step k (from the world's Tick), with the keyed fading draw of (link, step), so the
+proxy process and the simulator make the same decision for the same packet. A beacon addressed to ``all`` fans out
+to every other live robot, one decision per link.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from commnav_swarm.environment import Environment
+from commnav_swarm.keys import BASE, BROADCAST, CHANNEL, node_robot, robot_node
+from commnav_swarm.messages import LinkDecision, Tick
+from commnav_swarm.model.channel import delivered
+from commnav_swarm.packet import Packet
+
+
+def expand(packets: list[Packet], tick: Tick) -> list[Packet]:
+    """Packets with broadcasts fanned out to every other live robot (in robot order)."""
+    out: list[Packet] = []
+    for p in packets:
+        if p.dst == BROADCAST:
+            out.extend(Packet(p.src, robot_node(j), p.kind, p.msg) for j in tick.robots if robot_node(j) != p.src)
+        else:
+            out.append(p)
+    return out
+
+
+def routable(p: Packet, tick: Tick) -> bool:
+    """Both ends are the base or a live robot, and they differ."""
+    live = set(tick.robots)
+
+    def ok(node: str) -> bool:
+        return node == BASE or node_robot(node) in live
+
+    return p.src != p.dst and ok(p.src) and ok(p.dst) and (p.src == BASE) + (p.dst == BASE) <= 1
+
+
+def route(packets: list[Packet], tick: Tick, env: Environment) -> list[tuple[Packet, LinkDecision]]:
+    """Decide every (already expanded, routable) packet of one phase; decisions in input order."""
+    positions = dict(zip(tick.robots, tick.positions_m, strict=True))
+    k = tick.step
+    params = env.channel.params
+    out: list[tuple[Packet, LinkDecision] | None] = [None] * len(packets)
+
+    base_idx = [i for i, p in enumerate(packets) if BASE in (p.src, p.dst)]
+    if base_idx:
+        robots = [_robot_end(packets[i]) for i in base_idx]
+        mean, snr = env.channel.base_snr_db(robots, np.array([positions[j] for j in robots]), k)
+        for n, i in enumerate(base_idx):
+            out[i] = (packets[i], _decision(packets[i], k, mean[n], snr[n], params.base_threshold_db))
+
+    robot_idx = [i for i, p in enumerate(packets) if BASE not in (p.src, p.dst)]
+    if robot_idx:
+        pairs = [(int(packets[i].src), int(packets[i].dst)) for i in robot_idx]
+        a = np.array([positions[i] for i, _ in pairs])
+        b = np.array([positions[j] for _, j in pairs])
+        mean, snr = env.channel.robot_snr_db(pairs, a, b, k)
+        for n, i in enumerate(robot_idx):
+            out[i] = (packets[i], _decision(packets[i], k, mean[n], snr[n], params.robot_threshold_db))
+    return [d for d in out if d is not None]
+
+
+def _robot_end(p: Packet) -> int:
+    node = p.dst if p.src == BASE else p.src
+    robot = node_robot(node)
+    assert robot is not None
+    return robot
+
+
+def _decision(p: Packet, k: int, mean_db: float, snr_db: float, threshold_db: float) -> LinkDecision:
+    return LinkDecision(
+        step=k,
+        sender=CHANNEL,
+        src=p.src,
+        dst=p.dst,
+        kind=p.kind,
+        mean_snr_db=float(mean_db),
+        snr_db=float(snr_db),
+        threshold_db=threshold_db,
+        delivered=bool(delivered(snr_db, threshold_db)),
+    )
+
+
+
+def process(packets: list[Packet], tick: Tick, env: Environment) -> tuple[list[tuple[Packet, LinkDecision]], int]:
+    """One phase of the proxy: fan out broadcasts, drop unroutable packets, decide the rest.
+
+    Returns the decisions (in packet order) and how many packets were unroutable (an unknown or dead endpoint).
+    """
+    expanded = expand(packets, tick)
+    ok = [p for p in expanded if routable(p, tick)]
+    return route(ok, tick, env), len(expanded) - len(ok)

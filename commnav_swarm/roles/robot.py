@@ -1,0 +1,117 @@
+"""The robot role: sense the target (Eq. 4–8), talk through the channel, move (Eq. 2).
+
+* sense: measure the true target with the noise of Eq. 5–8. Centralized: send the raw measurement to the base.
+  Decentralized: update the local information filter, send its posterior to the base and a beacon to the others.
+* act: centralized — apply the control the base sent, or search randomly if none arrived; decentralized — descend
+  the robot's own navigation function (Eq. 18) over the neighbours whose beacons arrived. Every step passes the
+  safety shield (:mod:`commnav_swarm.model.motion`), which reads the true positions of nearby bodies from the Tick
+  as a proximity sensor would.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from commnav_swarm.environment import Environment
+from commnav_swarm.keys import BASE, BROADCAST, robot_node
+from commnav_swarm.messages import Beacon, Control, LocalEstimate, Measurement, RobotReport, Tick
+from commnav_swarm.model import filter as info_filter
+from commnav_swarm.model import navigation as nav
+from commnav_swarm.model.filter import InfoState
+from commnav_swarm.model.motion import random_search_step, shielded_step
+from commnav_swarm.model.sensing import measure, noise_covariance
+from commnav_swarm.packet import Packet
+
+Point = tuple[float, float]
+
+
+@dataclass(frozen=True, slots=True)
+class RobotState:
+    """q_j[k] and, in the decentralized mode, the local filter's posterior after the last sense."""
+
+    robot: int
+    position_m: Point
+    local: InfoState | None
+
+
+def start(env: Environment, robot: int) -> RobotState:
+    local = env.prior if env.scenario.mode == "decentralized" else None
+    return RobotState(robot, env.scenario.robots[robot].position_m, local)
+
+
+def sense(s: RobotState, tick: Tick, env: Environment) -> tuple[RobotState, list[Packet]]:
+    """Measure x[k] and emit this step's uplink packets (and beacons when decentralized)."""
+    k = tick.step
+    me = robot_node(s.robot)
+    q = np.asarray(s.position_m)
+    z_m = measure(q, np.asarray(tick.target_m), env.sensing, env.scenario.seed, s.robot, k)
+    if s.local is None:
+        msg = Measurement(step=k, sender=me, robot=s.robot, position_m=s.position_m, z_m=z_m)
+        return s, [Packet(me, BASE, "meas", msg)]
+    A, Q = env.target_motion.A, env.target_motion.Q_m2
+    predicted = info_filter.predict_for_step(s.local, k, A, Q)
+    R = noise_covariance(q, predicted.mean_m, env.sensing)  # built from the robot's own estimate
+    local = info_filter.update(predicted, [(np.asarray(z_m), R)])
+    info = LocalEstimate(
+        step=k,
+        sender=me,
+        robot=s.robot,
+        position_m=s.position_m,
+        y=_point(local.y),
+        Y=((float(local.Y[0, 0]), float(local.Y[0, 1])), (float(local.Y[1, 0]), float(local.Y[1, 1]))),
+    )
+    beacon = Beacon(step=k, sender=me, robot=s.robot, position_m=s.position_m,
+                    radius_m=float(env.robot_radii_m[s.robot]))
+    state = RobotState(s.robot, s.position_m, local)
+    return state, [Packet(me, BASE, "info", info), Packet(me, BROADCAST, "beacon", beacon)]
+
+
+def act(s: RobotState, tick: Tick, inbox: list[Packet], env: Environment) -> tuple[RobotState, RobotReport]:
+    """Move once from what was delivered this step, through the safety shield, and report q_j[k+1]."""
+    k = tick.step
+    neighbours: tuple[int, ...] = ()
+    if s.local is None:
+        controls = [p.msg for p in inbox if isinstance(p.msg, Control) and p.src == BASE and p.msg.robot == s.robot]
+        controlled = bool(controls)
+        if controlled:
+            u = controls[-1].u_m
+        else:
+            u = random_search_step(env.scenario.seed, s.robot, k, env.scenario.navigation.search_step_m)
+        estimate = None
+    else:
+        beacons = {p.msg.robot: p.msg for p in inbox if isinstance(p.msg, Beacon) and p.msg.robot != s.robot}
+        neighbours = tuple(sorted(beacons))
+        u = _decentralized_control(s, beacons, env)
+        controlled = True
+        mean = s.local.mean_m
+        estimate = _point(mean)
+    radii = env.robot_radii
+    others = [(x, y, radii[j]) for j, (x, y) in zip(tick.robots, tick.positions_m, strict=True) if j != s.robot]
+    dx, dy = shielded_step(s.position_m, radii[s.robot], (float(u[0]), float(u[1])), others,
+                           env.obstacle_discs, env.disc.center_m, env.disc.radius_m)
+    new_q = (s.position_m[0] + dx, s.position_m[1] + dy)
+    report = RobotReport(step=k, sender=robot_node(s.robot), robot=s.robot, position_m=new_q,
+                         controlled=controlled, neighbours=neighbours, estimate_m=estimate)
+    return RobotState(s.robot, new_q, s.local), report
+
+
+def _decentralized_control(s: RobotState, beacons: dict[int, Beacon], env: Environment) -> np.ndarray:
+    """u_j = −μ₀ d_j of the robot's own navigation function φ_j (Eq. 18) at its local estimate x̂_j[k|k]."""
+    n = len(env.scenario.robots)
+    q = np.full((n, 2), np.nan)
+    radii = env.robot_radii_m.copy()
+    q[s.robot] = s.position_m
+    for j, b in beacons.items():
+        q[j] = b.position_m
+        radii[j] = b.radius_m
+    selves = np.array([s.robot])
+    pairs = nav.star_pairs(s.robot, np.array(sorted(beacons), dtype=np.intp))
+    assert s.local is not None
+    t = nav.terms(q, radii, s.local.mean_m, selves, pairs, env.navigation, env.nav_world)
+    return nav.controls(t, selves, env.navigation)[0]
+
+
+def _point(v: np.ndarray) -> Point:
+    return (float(v[0]), float(v[1]))

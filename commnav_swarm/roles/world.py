@@ -1,0 +1,55 @@
+"""The world role: the clock, the true target (Eq. 3) and the roster of live robots with their true positions.
+
+The world integrates nothing on the robots' behalf: robots own their state (Eq. 2) and report it each step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from commnav_swarm.environment import Environment
+from commnav_swarm.keys import WORLD
+from commnav_swarm.messages import RobotReport, Tick
+from commnav_swarm.model.target import next_position
+
+Point = tuple[float, float]
+
+
+@dataclass(frozen=True, slots=True)
+class WorldState:
+    """Step k about to begin, x[k], and q_j[k] of every live robot (keys sorted)."""
+
+    step: int
+    target_m: Point
+    positions_m: dict[int, Point]
+
+
+def start(env: Environment) -> WorldState:
+    s = env.scenario
+    return WorldState(0, s.target.position_m, {j: r.position_m for j, r in enumerate(s.robots)})
+
+
+def tick(w: WorldState, env: Environment) -> Tick:
+    """The Tick that opens step k: time, true target and the live robots' true positions."""
+    robots = tuple(sorted(w.positions_m))
+    return Tick(
+        step=w.step,
+        sender=WORLD,
+        t_s=w.step * env.scenario.dt_s,
+        target_m=w.target_m,
+        robots=robots,
+        positions_m=tuple(w.positions_m[j] for j in robots),
+    )
+
+
+def advance(w: WorldState, reports: dict[int, RobotReport], env: Environment) -> WorldState:
+    """Close step k: move the target to x[k+1] and take each live robot's reported q_j[k+1].
+
+    A live robot without a report for this step has left the swarm (it died, or was removed by the clock's
+    bounded wait) and is dropped from the roster.
+    """
+    x = next_position(env.target_motion, np.asarray(w.target_m), w.step, env.scenario.seed)
+    positions = {j: reports[j].position_m for j in sorted(w.positions_m) if j in reports}
+    return WorldState(w.step + 1, (float(x[0]), float(x[1])), positions)

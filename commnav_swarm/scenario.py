@@ -1,0 +1,312 @@
+"""The scenario: one typed tree (msgspec structs) loaded from TOML, overridable by dotted paths, validated once.
+
+Structure, types and ranges are checked by msgspec while decoding, so an error names the field and the allowed
+range (``robots[2].radius_m: expected a float > 0.0``). Geometry that no single field can check — overlapping
+robots, a robot inside an obstacle, a collision range outside (r_i + r_j, 2 r_s) — is checked right after, and the
+safe-disc checks that need the channel map (``target starts outside the safe region``) happen when the run's
+:class:`~commnav_swarm.environment.Environment` is built. Everything raises :class:`ScenarioError`.
+
+Presets ``fig3``, ``fig4``, ``fig7``, ``fig8`` (TOML files in ``commnav_swarm/presets``) reproduce the paper's cases;
+a file may start with ``extends = "fig3"`` (a preset name or a path relative to the file) and override only what
+differs. Where the paper gives no number the defaults below say what was chosen and why.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import msgspec
+
+PositiveFloat = Annotated[float, msgspec.Meta(gt=0.0)]
+NonNegativeFloat = Annotated[float, msgspec.Meta(ge=0.0)]
+Point = tuple[float, float]
+Matrix2 = tuple[tuple[float, float], tuple[float, float]]
+PRESETS = ("fig3", "fig4", "fig7", "fig8")
+DEFAULT_PRESET = "fig3"
+
+# Aliases for --set: one key that sets several fields at once.
+ALIASES: dict[str, tuple[str, ...]] = {
+    "channel.rician_k": ("channel.rician_k_base", "channel.rician_k_robot"),
+}
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot run; the message names the field (dotted path) and what was expected."""
+
+
+class _Struct(msgspec.Struct, forbid_unknown_fields=True, kw_only=True, frozen=True):
+    pass
+
+
+class Workspace(_Struct, kw_only=True):
+    radius_m: PositiveFloat = 50.0  # R of the spherical workspace W (Section II)
+
+
+class Obstacle(_Struct, kw_only=True):
+    center_m: Point
+    radius_m: PositiveFloat
+    # Shadowing loss of a signal whose line of sight crosses the obstacle. 12 dB is typical of a concrete wall or
+    # a large metal body at 2.4 GHz; the paper only says obstacles "degrade" the signal.
+    attenuation_db: NonNegativeFloat = 12.0
+
+
+class BaseStation(_Struct, kw_only=True):
+    position_m: Point  # q_b
+
+
+class RobotSpec(_Struct, kw_only=True):
+    position_m: Point  # q_j[0]
+    radius_m: PositiveFloat = 2.0  # r_j; the paper's figures use 2.0
+
+
+class Trajectory(_Struct, kw_only=True):
+    """How the true target moves: ``model`` follows Eq. 3; the others are scripted paths of time."""
+
+    kind: Literal["model", "static", "circle", "waypoints"] = "circle"
+    center_m: Point = (0.0, 0.0)  # circle centre; the radius is ‖position − centre‖
+    period_s: float = 600.0  # circle period; negative turns clockwise
+    waypoints_m: tuple[Point, ...] = ()
+    speed_m_s: NonNegativeFloat = 0.05
+    loop: bool = False
+
+
+class Target(_Struct, kw_only=True):
+    position_m: Point  # x[0]
+    # Eq. 3 process model, x[k+1] = A x[k] + w, w ~ N(0, Q). A random walk with a few centimetres of drift per
+    # step: "slow enough" (Section III) compared with the robots' 0.5 m steps.
+    A: Matrix2 = ((1.0, 0.0), (0.0, 1.0))
+    Q_m2: Matrix2 = ((4e-4, 0.0), (0.0, 4e-4))
+    trajectory: Trajectory = Trajectory()
+    # The filters' prior: centred on the true start unless given, with a loose standard deviation.
+    prior_position_m: Point | None = None
+    prior_std_m: PositiveFloat = 5.0
+
+
+class Sensing(_Struct, kw_only=True):
+    """Eq. 6 and 8: Ξ(r) = α (r − r_s)² + ε, cross-range variance λ Ξ."""
+
+    alpha: PositiveFloat = 0.05  # 20 m off the sweet spot gives a 4.5 m range standard deviation
+    epsilon_m2: PositiveFloat = 0.01  # 10 cm standard deviation at the sweet spot
+    lambda_: PositiveFloat = msgspec.field(default=4.0, name="lambda")  # bearing is worse than range for sonar
+    sweet_spot_radius_m: PositiveFloat = 10.0  # r_s
+
+
+class Channel(_Struct, kw_only=True):
+    """Eq. 9–10 and the receivers; see :mod:`commnav_swarm.model.channel`."""
+
+    gamma0_db: float = 80.0  # γ0 of base links: ~16 dB margin at 45 m with n_p = 3.86
+    robot_gamma0_db: float = 70.0  # robots carry smaller radios than the base station
+    path_loss_exponent: PositiveFloat = 3.86  # n_p, measured indoors
+    reference_distance_m: PositiveFloat = 1.0  # d0: Eq. 10 holds beyond the antenna's near field
+    shadowing_sigma_db: NonNegativeFloat = 3.2  # σ of the correlated log-normal field (measured indoors)
+    decorrelation_distance_m: PositiveFloat = 3.09  # its decorrelation distance (measured indoors)
+    rician_k_base: NonNegativeFloat = 14.56  # K_b (measured indoors)
+    rician_k_robot: NonNegativeFloat = 14.56
+    multipath: Literal["none", "static_field", "per_packet"] = "none"
+    base_threshold_db: float = 10.0  # γ_t: roughly the SNR a robust QPSK link needs for error-free packets
+    robot_threshold_db: float = 10.0  # γ_r
+    knowledge: Literal["exact", "no_multipath"] = "exact"
+    map_resolution_m: PositiveFloat = 0.5  # SNR-map cell: below the 3.09 m shadowing decorrelation distance
+
+
+class Navigation(_Struct, kw_only=True):
+    """Eq. 14–16 and the control law; see :mod:`commnav_swarm.model.navigation`."""
+
+    # κ of Eq. 16. Far from the goal the descent direction weighs κ ∇log J against ∇log β, so κ must outweigh the
+    # O(1/distance) repulsion of every pair; with κ below ~10 four robots first scatter before converging, at 30
+    # they go straight to the sweet spot (the paper notes performance improves as κ grows).
+    kappa: PositiveFloat = 30.0
+    a: PositiveFloat = 1.0  # a of Eq. 15 [1/m]
+    collision_range_m: PositiveFloat = 6.0  # d_ij of Eq. 15; must lie in (r_i + r_j, 2 r_s)
+    gain: PositiveFloat = 0.2  # μ₀ of the gain-scheduled law u = −μ₀ (∇J − (J/κ)∇log β)
+    max_step_m: PositiveFloat = 0.5  # 2 m/s at the default 0.25 s step
+    search_step_m: PositiveFloat = 0.5  # random-search step length
+
+
+class Scenario(_Struct, kw_only=True):
+    name: str = "custom"
+    mode: Literal["centralized", "decentralized"] = "centralized"
+    steps: Annotated[int, msgspec.Meta(ge=1, le=10_000_000)] = 300
+    dt_s: PositiveFloat = 0.25
+    seed: Annotated[int, msgspec.Meta(ge=0, le=2**63 - 1)] = 0
+    workspace: Workspace = Workspace()
+    base: BaseStation
+    obstacles: tuple[Obstacle, ...] = ()
+    robots: Annotated[tuple[RobotSpec, ...], msgspec.Meta(min_length=1, max_length=1024)]
+    target: Target
+    sensing: Sensing = Sensing()
+    channel: Channel = Channel()
+    navigation: Navigation = Navigation()
+
+
+# --- loading ------------------------------------------------------------------------------------------------
+
+
+def load(source: str | Path = DEFAULT_PRESET, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
+    """Load a preset name or TOML path, apply ``dotted.path=value`` overrides, validate, and return it."""
+    raw = _read_tree(source, seen=())
+    for item in overrides:
+        _apply_override(raw, item)
+    return from_builtins(raw)
+
+
+def from_builtins(raw: dict[str, Any]) -> Scenario:
+    """Decode and validate a plain dict (as from TOML or JSON) into a Scenario."""
+    try:
+        scn = msgspec.convert(raw, Scenario)
+    except msgspec.ValidationError as exc:
+        raise ScenarioError(_readable(str(exc))) from None
+    check_geometry(scn)
+    return scn
+
+
+def to_builtins(scn: Scenario) -> dict[str, Any]:
+    """The scenario as plain data (TOML/JSON-ready); ``from_builtins(to_builtins(s)) == s``."""
+    return msgspec.to_builtins(scn)
+
+
+def to_json(scn: Scenario) -> bytes:
+    return msgspec.json.encode(scn)
+
+
+def from_json(data: bytes) -> Scenario:
+    try:
+        return from_builtins(msgspec.json.decode(data))
+    except msgspec.DecodeError as exc:
+        raise ScenarioError(f"scenario JSON: {exc}") from None
+
+
+def _read_tree(source: str | Path, seen: tuple[str, ...]) -> dict[str, Any]:
+    text, origin = _source_text(source)
+    if origin in seen:
+        raise ScenarioError(f"scenario {origin}: 'extends' forms a cycle through {' -> '.join(seen)}")
+    try:
+        tree = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"scenario {origin}: not valid TOML: {exc}") from None
+    parent = tree.pop("extends", None)
+    if parent is None:
+        return tree
+    if not isinstance(parent, str):
+        raise ScenarioError(f"scenario {origin}: 'extends' must be a preset name or a path")
+    # A preset name, or a path relative to the extending file.
+    parent_source: str | Path = parent if parent in PRESETS else Path(origin).parent / parent
+    return _merge(_read_tree(parent_source, (*seen, origin)), tree)
+
+
+def _source_text(source: str | Path) -> tuple[str, str]:
+    if isinstance(source, str) and source in PRESETS:
+        return resources.files("commnav_swarm.presets").joinpath(f"{source}.toml").read_text("utf-8"), source
+    path = Path(source)
+    if not path.is_file():
+        raise ScenarioError(f"scenario {source!s}: no such file, and not a preset (presets: {', '.join(PRESETS)})")
+    return path.read_text("utf-8"), str(path)
+
+
+def _merge(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:
+    """Deep merge of tables; lists and values in ``top`` replace those in ``base``."""
+    out = dict(base)
+    for key, value in top.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def _apply_override(raw: dict[str, Any], item: str) -> None:
+    """Apply one ``dotted.path=value``; the value is read as TOML (numbers, booleans, arrays) or else a string."""
+    path, sep, text = item.partition("=")
+    path = path.strip()
+    if not sep or not path:
+        raise ScenarioError(f"override {item!r}: expected dotted.path=value, e.g. channel.rician_k=2")
+    try:
+        value = tomllib.loads(f"v = {text.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = text.strip()
+    for target in ALIASES.get(path, (path,)):
+        _set_path(raw, target, value, item)
+
+
+def _set_path(raw: dict[str, Any], path: str, value: Any, item: str) -> None:
+    parts = path.replace("[", ".").replace("]", "").split(".")
+    node: Any = raw
+    for depth, part in enumerate(parts):
+        last = depth == len(parts) - 1
+        where = ".".join(parts[: depth + 1])
+        if isinstance(node, list):
+            if not part.isdigit() or int(part) >= len(node):
+                raise ScenarioError(f"override {item!r}: {where} is not an index of a list of {len(node)}")
+            if last:
+                node[int(part)] = value
+            else:
+                node = node[int(part)]
+            continue
+        if not isinstance(node, dict):
+            raise ScenarioError(f"override {item!r}: {'.'.join(parts[:depth])} is not a table")
+        if last:
+            node[part] = value
+        else:
+            node = node.setdefault(part, {})
+
+
+def _readable(msg: str) -> str:
+    """Turn msgspec's "Expected `float` > 0.0 - at `$.robots[2].radius_m`" into "robots[2].radius_m: ..."."""
+    text, _, where = msg.partition(" - at `$")
+    where = where.rstrip("`").lstrip(".")
+    text = text.replace("Expected", "expected").replace("`", "")
+    return f"{where or 'scenario'}: {text}" if where else f"scenario: {text}"
+
+
+# --- geometry checks that need more than one field -----------------------------------------------------------
+
+
+def check_geometry(s: Scenario) -> None:
+    """Raise ScenarioError for a scenario whose bodies overlap, leave the workspace or break Eq. 15's range."""
+    R = s.workspace.radius_m
+    for i, rb in enumerate(s.robots):
+        if math.hypot(*rb.position_m) + rb.radius_m >= R:
+            raise ScenarioError(f"robots[{i}] is not inside the workspace (radius {R} m)")
+        for o, ob in enumerate(s.obstacles):
+            if _gap(rb.position_m, ob.center_m) <= rb.radius_m + ob.radius_m:
+                raise ScenarioError(f"robots[{i}] overlaps obstacles[{o}]")
+        for j in range(i):
+            other = s.robots[j]
+            if _gap(rb.position_m, other.position_m) <= rb.radius_m + other.radius_m:
+                raise ScenarioError(f"robots[{i}] overlaps robots[{j}]")
+    for o, ob in enumerate(s.obstacles):
+        if math.hypot(*ob.center_m) + ob.radius_m > R:
+            raise ScenarioError(f"obstacles[{o}] is not inside the workspace (radius {R} m)")
+        for p in range(o):
+            if _gap(ob.center_m, s.obstacles[p].center_m) <= ob.radius_m + s.obstacles[p].radius_m:
+                raise ScenarioError(f"obstacles[{o}] overlaps obstacles[{p}] (the paper's obstacles are disjoint)")
+        if _gap(ob.center_m, s.base.position_m) <= ob.radius_m:
+            raise ScenarioError(f"base.position_m lies inside obstacles[{o}]")
+    if math.hypot(*s.base.position_m) > R:
+        raise ScenarioError(f"base.position_m is outside the workspace (radius {R} m)")
+    if math.hypot(*s.target.position_m) >= R:
+        raise ScenarioError(f"target.position_m is outside the workspace (radius {R} m)")
+    d = s.navigation.collision_range_m
+    widest = max(s.robots[i].radius_m + s.robots[j].radius_m for i in range(len(s.robots)) for j in range(i))
+    widest = widest if len(s.robots) > 1 else 0.0
+    if len(s.robots) > 1 and not widest < d < 2.0 * s.sensing.sweet_spot_radius_m:
+        raise ScenarioError(
+            f"navigation.collision_range_m must be in ({widest:g}, {2 * s.sensing.sweet_spot_radius_m:g}) m, "
+            f"between the widest pair r_i + r_j and 2 r_s (Eq. 15); got {d:g}"
+        )
+    Q = s.target.Q_m2
+    if Q[0][1] != Q[1][0] or Q[0][0] < 0 or Q[1][1] < 0 or Q[0][0] * Q[1][1] < Q[0][1] ** 2:
+        raise ScenarioError("target.Q_m2 must be symmetric positive semi-definite")
+    tr = s.target.trajectory
+    if tr.kind == "circle" and tr.period_s == 0.0:
+        raise ScenarioError("target.trajectory.period_s must be non-zero for a circle")
+    if tr.kind == "waypoints" and (not tr.waypoints_m or tr.speed_m_s <= 0.0):
+        raise ScenarioError("target.trajectory needs waypoints_m and speed_m_s > 0 for kind 'waypoints'")
+
+
+def _gap(a: Point, b: Point) -> float:
+    return math.hypot(a[0] - b[0], a[1] - b[1])
