@@ -45,25 +45,20 @@ class Environment:
         # Prefer a disc that holds the whole sweet-spot ring around the target's start (the paper assumes the sweet
         # spot stays clear of obstacles and the boundary); fall back to holding the target start only.
         ring_m = s.sensing.sweet_spot_radius_m + float(radii.max())
-        disc = None
-        for target_radius_m in (ring_m, 0.0):
-            try:
-                disc = safe_disc(
-                    channel.grid.points_m,
-                    channel.grid.resolution_m,
-                    safe,
-                    s.workspace.radius_m,
-                    np.array([o.center_m for o in s.obstacles]).reshape(-1, 2),
-                    np.array([o.radius_m for o in s.obstacles]),
-                    np.vstack([robots, s.target.position_m]),
-                    np.append(radii, target_radius_m),
-                    DISC_CLEARANCE_M,
-                )
-                break
-            except NoSafeDiscError as exc:
-                error = exc
-        if disc is None:
-            raise ScenarioError(str(error)) from None
+        centers = np.vstack([robots, s.target.position_m])
+        try:
+            disc = safe_disc(
+                channel.grid.points_m,
+                channel.grid.resolution_m,
+                safe,
+                s.workspace.radius_m,
+                np.array([o.center_m for o in s.obstacles]).reshape(-1, 2),
+                np.array([o.radius_m for o in s.obstacles]),
+                [(centers, np.append(radii, ring_m)), (centers, np.append(radii, 0.0))],
+                DISC_CLEARANCE_M,
+            )
+        except NoSafeDiscError as exc:
+            raise ScenarioError(str(exc)) from None
         env = cls(s, channel, disc)
         env._require_trajectory_in_disc()
         return env

@@ -168,7 +168,15 @@ def _node_code(node: str) -> int:
 
 def _link_arrays(decisions: list[LinkDecision]) -> dict[str, np.ndarray]:
     rows = sorted(
-        (d.step, KINDS.index(d.kind), _node_code(d.src), _node_code(d.dst), d.mean_snr_db, d.snr_db, d.delivered)
+        (
+            d.step,
+            KINDS.index(d.kind),
+            _node_code(d.src),
+            _node_code(d.dst),
+            d.mean_snr_db,
+            d.snr_db,
+            d.delivered,
+        )
         for d in decisions
     )
     cols = list(zip(*rows, strict=True)) if rows else [[]] * 7
@@ -202,8 +210,13 @@ def summary(h: History) -> dict[str, Any]:
         if ok.any():
             clearance = min(
                 clearance,
-                clearances_m(h.positions_m[k, ok], radii[ok], h.env.obstacle_centers_m, h.env.obstacle_radii_m,
-                             s.workspace.radius_m),
+                clearances_m(
+                    h.positions_m[k, ok],
+                    radii[ok],
+                    h.env.obstacle_centers_m,
+                    h.env.obstacle_radii_m,
+                    s.workspace.radius_m,
+                ),
             )
     lost = sorted({int(e.node) for e in h.events if e.event == "robot_lost" and e.node.isdigit()})
     return {

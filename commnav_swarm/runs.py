@@ -22,7 +22,10 @@ def prepare(
     seed: int | None = None,
 ) -> tuple[Scenario, Environment]:
     """Load, override, validate and derive the environment; raises ScenarioError naming what is wrong."""
-    extra = [f"{k}={v!r}" if isinstance(v, str) else f"{k}={v}"
-             for k, v in (("mode", mode), ("steps", steps), ("seed", seed)) if v is not None]
+    extra = [
+        f"{k}={v!r}" if isinstance(v, str) else f"{k}={v}"
+        for k, v in (("mode", mode), ("steps", steps), ("seed", seed))
+        if v is not None
+    ]
     s = scenario_mod.load(source, [*overrides, *extra])
     return s, Environment.build(s)

@@ -14,10 +14,11 @@ differs. Where the paper gives no number the defaults below say what was chosen 
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args, get_origin, get_type_hints
 
 import msgspec
 
@@ -259,7 +260,25 @@ def _readable(msg: str) -> str:
     text, _, where = msg.partition(" - at `$")
     where = where.rstrip("`").lstrip(".")
     text = text.replace("Expected", "expected").replace("`", "")
-    return f"{where or 'scenario'}: {text}" if where else f"scenario: {text}"
+    if text.startswith("Invalid enum value"):
+        allowed = _allowed_values(where)
+        if allowed:
+            text = f"{text[len('Invalid enum value ') :]} is not one of {', '.join(map(repr, allowed))}"
+    return f"{where}: {text}" if where else f"scenario: {text}"
+
+
+def _allowed_values(path: str) -> tuple[Any, ...]:
+    """The Literal choices of the field at a dotted path of the Scenario tree (list indices ignored)."""
+    node: Any = Scenario
+    for part in re.sub(r"\[\d+\]", "", path).split("."):
+        hints = get_type_hints(node, include_extras=False) if isinstance(node, type) else {}
+        field_name = {f.encode_name: f.name for f in msgspec.structs.fields(node)}.get(part, part) if hints else part
+        node = hints.get(field_name)
+        while get_origin(node) is tuple:
+            node = get_args(node)[0]
+        if node is None:
+            return ()
+    return get_args(node) if get_origin(node) is Literal else ()
 
 
 # --- geometry checks that need more than one field -----------------------------------------------------------

@@ -5,10 +5,12 @@ length in a direction drawn from its keyed stream.
 
 The paper assumes collisions are negligible (its first assumption and footnote 4); a discrete-time swarm whose
 packets drop can still collide, e.g. a searching robot that the base cannot see. So every step — controlled or
-random — passes a safety shield modelled on a short-range proximity sensor: the robot shortens its step so that it
-moves at most 45 % of its gap to any other robot (both may move, so the gap keeps ≥ 10 % of itself) and at most
-90 % of its gap to an obstacle or the edge of the safe disc. The shield only binds close to contact and keeps every
-factor of β (Eq. 13) positive by construction; it never changes the direction of a step.
+random — passes a safety shield modelled on a short-range proximity sensor. Moving a length L along û changes the
+distance to a body in direction n by at least −L (û·n) (and never shrinks it if û·n ≤ 0), so the shield caps
+L (û·n) at 45 % of the gap beyond a 10 cm safety margin for other robots (both may move: the gap stays above the
+margin) and at 90 % for obstacles; towards the edge of the safe disc it caps L at 90 % of the exact distance to the
+edge along û. It binds only close to contact, never changes a step's direction, and keeps every factor of β
+(Eq. 13) positive by construction.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from commnav_swarm.model.keyed_random import Purpose, uniforms
 
 ROBOT_GAP_SHARE = 0.45
 STATIC_GAP_SHARE = 0.9
+SAFETY_MARGIN_M = 0.1
 
 
 def random_search_step(seed: int, robot: int, step: int, length_m: float) -> tuple[float, float]:
@@ -47,12 +50,21 @@ def shielded_step(
     if length == 0.0:
         return (0.0, 0.0)
     qx, qy = position_m
+    dx, dy = ux / length, uy / length
     limit = length
-    for ox, oy, r in others:
-        limit = min(limit, ROBOT_GAP_SHARE * (math.hypot(ox - qx, oy - qy) - radius_m - r))
-    for ox, oy, r in statics:
-        limit = min(limit, STATIC_GAP_SHARE * (math.hypot(ox - qx, oy - qy) - radius_m - r))
-    edge_gap = disc_radius_m - radius_m - math.hypot(qx - disc_center_m[0], qy - disc_center_m[1])
-    limit = max(0.0, min(limit, STATIC_GAP_SHARE * edge_gap))
-    scale = limit / length
-    return (ux * scale, uy * scale)
+    for bodies, share in ((others, ROBOT_GAP_SHARE), (statics, STATIC_GAP_SHARE)):
+        for ox, oy, r in bodies:
+            cx, cy = ox - qx, oy - qy
+            dist = math.hypot(cx, cy)
+            approach = (dx * cx + dy * cy) / dist  # û·n
+            if approach > 0.0:
+                room = max(0.0, dist - radius_m - r - SAFETY_MARGIN_M)
+                limit = min(limit, share * room / approach)
+    # Distance to the disc edge along û: largest L with |p + L û| ≤ ρ, p = q − q_0, ρ = r_c − r − margin.
+    px, py = qx - disc_center_m[0], qy - disc_center_m[1]
+    rho = disc_radius_m - radius_m - SAFETY_MARGIN_M
+    along = px * dx + py * dy
+    spare = along * along + rho * rho - (px * px + py * py)
+    to_edge = -along + math.sqrt(spare) if spare > 0.0 else 0.0
+    limit = max(0.0, min(limit, STATIC_GAP_SHARE * to_edge))
+    return (dx * limit, dy * limit)

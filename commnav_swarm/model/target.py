@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from itertools import pairwise
 
 import numpy as np
 
@@ -60,7 +61,7 @@ def _along_polyline(points: tuple[tuple[float, float], ...], distance_m: float, 
     pts = [np.asarray(p, dtype=float) for p in points]
     if loop:
         pts.append(pts[0])
-    seg = [float(np.linalg.norm(b - a)) for a, b in zip(pts[:-1], pts[1:], strict=True)]
+    seg = [float(np.linalg.norm(b - a)) for a, b in pairwise(pts)]
     total = sum(seg)
     if total == 0.0:
         return pts[0]

@@ -39,23 +39,26 @@ def safe_disc(
     workspace_radius_m: float,
     obstacle_centers_m: np.ndarray,
     obstacle_radii_m: np.ndarray,
-    required_centers_m: np.ndarray,
-    required_radii_m: np.ndarray,
+    required: list[tuple[np.ndarray, np.ndarray]],
     clearance_m: float,
 ) -> SafeDisc:
     """The largest disc inside the safe region (plus obstacle interiors) containing all required discs.
 
     grid_points_m: (n, n, 2) cell centres; safe_mask: (n, n) cells where the believed SNR exceeds γ_t.
-    required_*: discs that must lie inside (robots' initial discs; the target start with radius 0).
+    required: alternatives in order of preference, each (centres (K, 2), radii (K,)) of the discs that must lie
+    inside (e.g. the robots' initial discs and the target's sweet-spot ring, else the target start alone); the
+    first alternative that some disc satisfies wins.
     clearance_m: gap kept between the disc edge and straddled obstacles or required discs.
-    Raises NoSafeDiscError naming the reason when no centre qualifies.
+    Raises NoSafeDiscError naming the reason when no centre qualifies for any alternative.
     """
     centers = np.asarray(obstacle_centers_m, dtype=float).reshape(-1, 2)
     radii = np.asarray(obstacle_radii_m, dtype=float).reshape(-1)
-    r_cell = np.linalg.norm(grid_points_m, axis=-1)
+    gx, gy = grid_points_m[..., 0], grid_points_m[..., 1]
+    r_cell = np.hypot(gx, gy)
+    to_obstacle = [np.hypot(gx - c[0], gy - c[1]) for c in centers]  # distance maps, computed once
     in_obstacle = np.zeros(safe_mask.shape, dtype=bool)
-    for c, r in zip(centers, radii, strict=True):
-        in_obstacle |= np.linalg.norm(grid_points_m - c, axis=-1) < r
+    for d, r in zip(to_obstacle, radii, strict=True):
+        in_obstacle |= d < r
     allowed = (safe_mask | in_obstacle) & (r_cell < workspace_radius_m)
     # Distance to the nearest disallowed cell centre, less one cell so that the disc edge never covers one.
     radius = ndimage.distance_transform_edt(allowed, sampling=resolution_m) - resolution_m
@@ -64,19 +67,21 @@ def safe_disc(
     # can only turn a straddled obstacle into an outside one, so this ends within M passes).
     for _ in range(len(radii) + 1):
         changed = False
-        for c, r in zip(centers, radii, strict=True):
-            d = np.linalg.norm(grid_points_m - c, axis=-1)
+        for d, r in zip(to_obstacle, radii, strict=True):
             straddles = (radius > d - r - clearance_m) & (radius < d + r + clearance_m)
-            if np.any(straddles):
+            if straddles.any():
                 radius = np.where(straddles, d - r - clearance_m, radius)
                 changed = True
         if not changed:
             break
-    need = np.zeros(safe_mask.shape)
-    for c, r in zip(np.asarray(required_centers_m, dtype=float), np.asarray(required_radii_m, dtype=float), strict=True):
-        need = np.maximum(need, np.linalg.norm(grid_points_m - c, axis=-1) + r + clearance_m)
-    feasible = radius >= need
-    if not np.any(feasible):
+    for centers_req, radii_req in required:
+        need = np.zeros(safe_mask.shape)
+        for c, r in zip(np.asarray(centers_req, dtype=float), np.asarray(radii_req, dtype=float), strict=True):
+            need = np.maximum(need, np.hypot(gx - c[0], gy - c[1]) + r + clearance_m)
+        feasible = radius >= need
+        if feasible.any():
+            break
+    else:
         raise NoSafeDiscError(
             "no disc inside the believed safe region (SNR above the base threshold) contains every robot and "
             "the target start; move them closer to the base, lower channel.base_threshold_db or raise gamma0_db"

@@ -74,8 +74,12 @@ def _controls(k: int, x_hat: np.ndarray, arrived: dict[int, Measurement], env: E
     t = nav.terms(q, env.robot_radii_m, x_hat, connected, nav.all_pairs(connected), env.navigation, env.nav_world)
     u = nav.controls(t, connected, env.navigation)
     return [
-        Packet(BASE, robot_node(int(j)), "ctrl",
-               Control(step=k, sender=BASE, robot=int(j), u_m=(float(uj[0]), float(uj[1]))))
+        Packet(
+            BASE,
+            robot_node(int(j)),
+            "ctrl",
+            Control(step=k, sender=BASE, robot=int(j), u_m=(float(uj[0]), float(uj[1]))),
+        )
         for j, uj in zip(connected, u, strict=True)
     ]
 

@@ -84,7 +84,6 @@ def _decision(p: Packet, k: int, mean_db: float, snr_db: float, threshold_db: fl
     )
 
 
-
 def process(packets: list[Packet], tick: Tick, env: Environment) -> tuple[list[tuple[Packet, LinkDecision]], int]:
     """One phase of the proxy: fan out broadcasts, drop unroutable packets, decide the rest.
 

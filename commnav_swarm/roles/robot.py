@@ -62,8 +62,9 @@ def sense(s: RobotState, tick: Tick, env: Environment) -> tuple[RobotState, list
         y=_point(local.y),
         Y=((float(local.Y[0, 0]), float(local.Y[0, 1])), (float(local.Y[1, 0]), float(local.Y[1, 1]))),
     )
-    beacon = Beacon(step=k, sender=me, robot=s.robot, position_m=s.position_m,
-                    radius_m=float(env.robot_radii_m[s.robot]))
+    beacon = Beacon(
+        step=k, sender=me, robot=s.robot, position_m=s.position_m, radius_m=float(env.robot_radii_m[s.robot])
+    )
     state = RobotState(s.robot, s.position_m, local)
     return state, [Packet(me, BASE, "info", info), Packet(me, BROADCAST, "beacon", beacon)]
 
@@ -89,11 +90,25 @@ def act(s: RobotState, tick: Tick, inbox: list[Packet], env: Environment) -> tup
         estimate = _point(mean)
     radii = env.robot_radii
     others = [(x, y, radii[j]) for j, (x, y) in zip(tick.robots, tick.positions_m, strict=True) if j != s.robot]
-    dx, dy = shielded_step(s.position_m, radii[s.robot], (float(u[0]), float(u[1])), others,
-                           env.obstacle_discs, env.disc.center_m, env.disc.radius_m)
+    dx, dy = shielded_step(
+        s.position_m,
+        radii[s.robot],
+        (float(u[0]), float(u[1])),
+        others,
+        env.obstacle_discs,
+        env.disc.center_m,
+        env.disc.radius_m,
+    )
     new_q = (s.position_m[0] + dx, s.position_m[1] + dy)
-    report = RobotReport(step=k, sender=robot_node(s.robot), robot=s.robot, position_m=new_q,
-                         controlled=controlled, neighbours=neighbours, estimate_m=estimate)
+    report = RobotReport(
+        step=k,
+        sender=robot_node(s.robot),
+        robot=s.robot,
+        position_m=new_q,
+        controlled=controlled,
+        neighbours=neighbours,
+        estimate_m=estimate,
+    )
     return RobotState(s.robot, new_q, s.local), report
 
 

@@ -1,0 +1,22 @@
+"""Shared fixtures: prepared presets are built once per session (building the SNR maps takes ~0.1 s each)."""
+
+from __future__ import annotations
+
+import functools
+
+import pytest
+
+from commnav_swarm.environment import Environment
+from commnav_swarm.runs import prepare
+from commnav_swarm.scenario import Scenario
+
+
+@functools.lru_cache(maxsize=64)
+def prepared(source: str, *overrides: str) -> tuple[Scenario, Environment]:
+    """A validated scenario and its environment, memoised (both are immutable)."""
+    return prepare(source, list(overrides))
+
+
+@pytest.fixture(scope="session")
+def fig3() -> tuple[Scenario, Environment]:
+    return prepared("fig3")

@@ -1,0 +1,86 @@
+"""The in-process simulator: the paper's outcomes, safety over many seeds, determinism."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from commnav_swarm import sim
+from commnav_swarm.history import summary
+from commnav_swarm.scenario import PRESETS
+from tests.conftest import prepared
+
+
+def run(source: str, *overrides: str) -> dict:
+    scn, env = prepared(source, *overrides)
+    return summary(sim.run(scn, env))
+
+
+def test_fig3_robots_converge_to_the_sweet_spot_without_collision() -> None:
+    s = run("fig3")
+    r_s = s["sweet_spot_radius_m"]
+    assert max(s["final"]["sweet_spot_error_m"]) < 0.05 * r_s
+    assert s["min_clearance_m"] > 0
+    assert s["connected_fraction"] == [1.0] * 4  # perfect map, no multipath: never disconnected
+    assert s["rmse_m"] < 0.5
+
+
+def test_fig7_decentralized_robots_converge_too() -> None:
+    s = run("fig7")
+    assert max(s["final"]["sweet_spot_error_m"]) < 0.1 * s["sweet_spot_radius_m"]
+    assert s["min_clearance_m"] > 0
+
+
+def test_same_seed_same_history_different_seed_different_history() -> None:
+    a, b, c = run("fig8", "steps=80"), run("fig8", "steps=80"), run("fig8", "steps=80", "seed=2")
+    assert a["history_sha256"] == b["history_sha256"]
+    assert a["history_sha256"] != c["history_sha256"]
+
+
+def test_history_records_every_link_and_the_connected_sets() -> None:
+    scn, env = prepared("fig8", "steps=40")
+    h = sim.run(scn, env)
+    n = len(scn.robots)
+    # per step: n uplinks (info) and n(n−1) robot–robot beacons, all decided by the channel
+    assert h.links["step"].size == 40 * (n + n * (n - 1))
+    assert np.array_equal(h.connected, h.uplink_delivered())
+    beacons = h.links["kind"] == 3
+    delivered_pairs = {
+        (int(k), int(d), int(s_))
+        for k, s_, d, ok in zip(
+            h.links["step"][beacons],
+            h.links["src"][beacons],
+            h.links["dst"][beacons],
+            h.links["delivered"][beacons],
+            strict=True,
+        )
+        if ok
+    }
+    for k, j, i in zip(*np.nonzero(h.neighbours), strict=True):
+        assert (int(k), int(j), int(i)) in delivered_pairs  # N_j[k] are exactly the robots j heard at step k
+    assert len(delivered_pairs) == int(h.neighbours.sum())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset", PRESETS)
+def test_no_collision_and_no_nan_over_200_seeds(preset: str) -> None:
+    for seed in range(200):
+        scn, env = prepared(preset, f"seed={seed}", "steps=100")
+        h = sim.run(scn, env)
+        s = summary(h)
+        assert s["min_clearance_m"] > 0, f"{preset} seed {seed}"
+        assert np.isfinite(h.positions_m).all() and np.isfinite(h.estimate_m).all(), f"{preset} seed {seed}"
+
+
+@pytest.mark.slow
+def test_noisy_map_connectivity_rises_with_k_factor() -> None:
+    """Fig. 6: with the map that cannot see multipath, the connected fraction averaged over 20 runs rises with K."""
+    ks = (0.0, 2.0, 16.0)
+    means = []
+    for k in ks:
+        fractions = [
+            np.mean(run("fig4", f"channel.rician_k={k}", f"seed={seed}", "steps=200")["connected_fraction"])
+            for seed in range(20)
+        ]
+        means.append(float(np.mean(fractions)))
+    assert means[0] < means[1] < means[2], means
