@@ -148,11 +148,14 @@ def terms(
     diff[:, -1] *= -1.0
     grad_lb[selves] = 2.0 * (rel_c / diff[:, :, None]).sum(axis=1)
 
-    # Robot–robot factors β_ij and the collision-avoidance terms g_ij (Eq. 13, 15).
+    # Robot–robot factors β_ij and the collision-avoidance terms g_ij (Eq. 13, 15), on contiguous x and y columns
+    # (gathers and bincounts of 1-D arrays are several times faster than on strided (P, 2) views at N = 256).
     if pairs.size:
         pi, pj = pairs[:, 0], pairs[:, 1]
-        rel_p = q[pi] - q[pj]
-        d2 = (rel_p * rel_p).sum(axis=1)
+        x, y = q[:, 0].copy(), q[:, 1].copy()
+        rx = x[pi] - x[pj]
+        ry = y[pi] - y[pj]
+        d2 = rx * rx + ry * ry
         rsum = r[pi] + r[pj]
         beta_p = d2 - rsum * rsum
         if beta_p.min() <= 0.0:
@@ -162,14 +165,13 @@ def terms(
         dp = np.sqrt(d2)
         short = np.maximum(p.collision_range_m - dp, 0.0)
         J += p.a * float((short * short * short).sum())
-        # Per pair: ∇ log β_ij and g'(r)(q_i − q_j)/r, added to i and subtracted from j.
-        signed = np.empty((2 * pi.size, 4))
-        signed[: pi.size, :2] = (2.0 / beta_p)[:, None] * rel_p
-        signed[: pi.size, 2:] = (-3.0 * p.a * short * short / dp)[:, None] * rel_p
-        signed[pi.size :] = -signed[: pi.size]
-        both = np.concatenate([pi, pj])
-        for col, (out, axis) in enumerate(((grad_lb, 0), (grad_lb, 1), (grad_J, 0), (grad_J, 1))):
-            out[:, axis] += np.bincount(both, signed[:, col], minlength=n)
+        # Per pair: ∇ log β_ij = 2 (q_i − q_j)/β_ij and ∇g_ij = g'(r)(q_i − q_j)/r, added to i, subtracted from j.
+        w_lb = 2.0 / beta_p
+        w_g = -3.0 * p.a * short * short / dp
+        for out, w in ((grad_lb, w_lb), (grad_J, w_g)):
+            for axis, rel_axis in ((0, rx), (1, ry)):
+                v = w * rel_axis
+                out[:, axis] += np.bincount(pi, v, minlength=n) - np.bincount(pj, v, minlength=n)
     return NavTerms(J, log_beta, grad_J, grad_lb)
 
 
