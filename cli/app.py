@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+from pathlib import Path
 from typing import Annotated, Any
 
 import typer
@@ -45,7 +46,7 @@ def root(
 ) -> None:
     """With no command: run the default swarm (see ``commnav up --help``)."""
     if ctx.invoked_subcommand is None:
-        ctx.invoke(sim)
+        ctx.invoke(up)
 
 
 def fail(message: str, code: int = 2) -> None:
@@ -77,6 +78,238 @@ def sim(
         typer.echo(json.dumps(result))
     else:
         print_summary(result)
+
+
+ClockOpt = Annotated[str, typer.Option("--clock", help="lockstep (deterministic) or realtime (wall clock).")]
+RateOpt = Annotated[float | None, typer.Option("--rate", help="Real-time clock rate in Hz (default 1/dt_s).")]
+ConnectOpt = Annotated[
+    str | None, typer.Option("--connect", help="Zenoh router endpoint to use, e.g. tcp/10.0.0.1:7447.")
+]
+ZenohConfigOpt = Annotated[
+    Path | None, typer.Option("--zenoh-config", help="Zenoh JSON5 config file (TLS, access control, ...).")
+]
+SwarmOpt = Annotated[str, typer.Option("--swarm", help="Swarm name: keys live under commnav/<swarm>/.")]
+PhaseTimeoutOpt = Annotated[
+    float, typer.Option("--phase-timeout", help="Lockstep: longest wait for a phase before going on [s].")
+]
+
+
+@app.command()
+def up(
+    scenario: ScenarioOpt = "fig3",
+    mode: ModeOpt = None,
+    robots: Annotated[int | None, typer.Option("--robots", help="Number of robots (one process each).")] = None,
+    steps: StepsOpt = None,
+    seed: SeedOpt = None,
+    set_: SetOpt = None,
+    clock: ClockOpt = "lockstep",
+    rate: RateOpt = None,
+    record: Annotated[Path | None, typer.Option("--record", help="MCAP output (default runs/<name>-….mcap).")] = None,
+    listen: Annotated[
+        str | None, typer.Option("--listen", help="Endpoint for the local router, e.g. tcp/0.0.0.0:7447.")
+    ] = None,
+    connect: ConnectOpt = None,
+    zenoh_config: ZenohConfigOpt = None,
+    swarm: SwarmOpt = "default",
+    phase_timeout: PhaseTimeoutOpt = 10.0,
+    json_out: JsonOpt = False,
+) -> None:
+    """Run the swarm as separate processes over Zenoh, record it to MCAP, print the summary."""
+    import signal as signals
+
+    from commnav_swarm.supervisor import Supervisor, UpOptions
+
+    if clock not in ("lockstep", "realtime"):
+        fail(f"--clock must be lockstep or realtime, not {clock!r}")
+    if listen and connect:
+        fail("--listen starts a local router and --connect uses an existing one: give one of them")
+    opts = UpOptions(
+        scenario=scenario,
+        overrides=tuple(set_ or ()),
+        mode=mode,
+        robots=robots,
+        steps=steps,
+        seed=seed,
+        clock=clock,
+        rate_hz=rate,
+        record=record,
+        listen=listen,
+        connect=connect,
+        zenoh_config=zenoh_config,
+        swarm=swarm,
+        phase_timeout_s=phase_timeout,
+    )
+    try:
+        sup = Supervisor(opts, on_progress=_progress_printer(json_out))
+    except (ScenarioError, ValueError) as exc:
+        fail(str(exc))
+    for signum in (signals.SIGINT, signals.SIGTERM):
+        signals.signal(signum, lambda *_: sup.stop.set())
+    outcome = sup.run()
+    _progress_printer(json_out).close()
+    for failure in outcome.failures:
+        typer.echo(f"commnav: {failure}", err=True)
+    if outcome.summary is not None:
+        if json_out:
+            typer.echo(json.dumps(outcome.summary))
+        else:
+            print_summary(outcome.summary)
+    typer.echo(f"MCAP: {outcome.record}  (node logs: {outcome.logs})", err=json_out)
+    raise typer.Exit(outcome.exit_code)
+
+
+class _Progress:
+    """A rich progress bar on stderr, fed with the supervisor's live figures."""
+
+    def __init__(self) -> None:
+        self.bar = None
+
+    def __call__(self, figures: dict[str, Any]) -> None:
+        from rich.console import Console
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+        if self.bar is None:
+            self.bar = Progress(
+                TextColumn("[bold]swarm"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TextColumn("{task.fields[figures]}"),
+                TimeElapsedColumn(),
+                console=Console(stderr=True),
+                transient=True,
+            )
+            self.bar.start()
+            self.task = self.bar.add_task("run", total=figures["steps"], figures="")
+        lost = f" · lost {','.join(figures['lost'])}" if figures["lost"] else ""
+        text = f"connected {figures['connected_pct']:.0f} % · sweet-spot error {figures['sweet_spot_error_m']:.2f} m"
+        self.bar.update(self.task, completed=figures["step"], figures=text + lost)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.stop()
+            self.bar = None
+
+
+_PROGRESS = _Progress()
+
+
+def _progress_printer(_json_out: bool) -> _Progress:
+    return _PROGRESS
+
+
+@app.command()
+def node(
+    role: Annotated[str, typer.Argument(help="world, channel, base, robot or recorder")],
+    robot_id: Annotated[int | None, typer.Option("--id", help="Robot id (default: claim a free one).")] = None,
+    scenario: ScenarioOpt = "fig3",
+    set_: SetOpt = None,
+    connect: ConnectOpt = None,
+    zenoh_config: ZenohConfigOpt = None,
+    swarm: SwarmOpt = "default",
+    clock: ClockOpt = "lockstep",
+    rate: RateOpt = None,
+    phase_timeout: PhaseTimeoutOpt = 10.0,
+    join_timeout: Annotated[float, typer.Option("--join-timeout", help="World: wait for the swarm [s].")] = 60.0,
+    require: Annotated[list[str] | None, typer.Option("--require", help="World: also wait for this node.")] = None,
+    record: Annotated[Path | None, typer.Option("--record", help="Recorder: the MCAP file to write.")] = None,
+) -> None:
+    """Run one role of the swarm in the foreground (what `up`, docker compose and remote hosts run)."""
+    from commnav_swarm.bus.zenoh_bus import ZenohOptions
+    from commnav_swarm.nodes import base_node, channel_node, recorder_node, robot_node, world_node
+    from commnav_swarm.nodes.common import NodeOptions
+
+    roles = {
+        "world": world_node.main,
+        "channel": channel_node.main,
+        "base": base_node.main,
+        "recorder": recorder_node.main,
+    }
+    if role not in (*roles, "robot"):
+        fail(f"unknown role {role!r}: expected world, channel, base, robot or recorder")
+    if clock not in ("lockstep", "realtime"):
+        fail(f"--clock must be lockstep or realtime, not {clock!r}")
+    if role == "recorder" and record is None:
+        fail("the recorder needs --record PATH.mcap")
+    opts = NodeOptions(
+        scenario=scenario,
+        overrides=tuple(set_ or ()),
+        swarm=swarm,
+        zenoh=ZenohOptions(connect=(connect,) if connect else (), config_file=zenoh_config),
+        clock=clock,
+        rate_hz=rate,
+        phase_timeout_s=phase_timeout,
+        join_timeout_s=join_timeout,
+        require=tuple(require or ()),
+        record=record,
+    )
+    try:
+        code = robot_node.main(opts, robot_id) if role == "robot" else roles[role](opts)
+    except ScenarioError as exc:
+        fail(str(exc))
+    except RuntimeError as exc:
+        fail(str(exc), code=1)
+    raise typer.Exit(code)
+
+
+@app.command()
+def router(
+    listen: Annotated[list[str] | None, typer.Option("--listen", help="Endpoint(s), e.g. tcp/0.0.0.0:7447.")] = None,
+    config: Annotated[Path | None, typer.Option("--config", help="Zenoh JSON5 router configuration.")] = None,
+) -> None:
+    """A Zenoh router (a Python session in router mode), for hosts that do not run the official image."""
+    import signal as signals
+    import threading
+
+    from commnav_swarm.supervisor import run_router
+
+    stop = threading.Event()
+    for signum in (signals.SIGINT, signals.SIGTERM):
+        signals.signal(signum, lambda *_: stop.set())
+    endpoints = listen or ([] if config else ["tcp/0.0.0.0:7447"])
+    typer.echo(f"commnav router listening on {', '.join(endpoints) or 'the configured endpoints'}", err=True)
+    run_router(endpoints, config, stop)
+
+
+log_app = typer.Typer(help="Inspect and repair MCAP recordings.", no_args_is_help=True)
+app.add_typer(log_app, name="log")
+
+
+@log_app.command("info")
+def log_info(
+    path: Annotated[Path, typer.Argument(help="An MCAP file.")],
+    json_out: JsonOpt = False,
+) -> None:
+    """Channels, message counts, duration and metadata of a recording."""
+    from commnav_swarm.recording.mcap_log import info
+
+    try:
+        data = info(path)
+    except (OSError, ValueError) as exc:
+        fail(str(exc), code=1)
+    except Exception as exc:
+        fail(f"{path}: not a readable MCAP file ({type(exc).__name__}: {exc}); try `commnav log recover`", code=1)
+    if json_out:
+        typer.echo(json.dumps(data))
+        return
+    typer.echo(f"{data['path']}: {data['messages']} messages over {data['duration_s']:.2f} s of run time")
+    for ch in data["channels"]:
+        typer.echo(f"  {ch['messages']:>8}  {ch['topic']}  [{ch['schema']}]")
+    for name, meta in data["metadata"].items():
+        typer.echo(f"  metadata {name}: " + ", ".join(f"{k}={v}" for k, v in meta.items()))
+
+
+@log_app.command("recover")
+def log_recover(
+    src: Annotated[Path, typer.Argument(help="A damaged MCAP file (its writer was killed).")],
+    dst: Annotated[Path, typer.Argument(help="Where to write the recovered file.")],
+) -> None:
+    """Rescue every complete chunk of a file whose writer was killed into a new, finished file."""
+    from commnav_swarm.recording.mcap_log import recover
+
+    if not src.is_file():
+        fail(f"{src}: no such file", code=1)
+    result = recover(src, dst)
+    typer.echo(f"recovered {result['messages']} messages on {result['channels']} channels into {dst}")
 
 
 def print_summary(s: dict[str, Any]) -> None:

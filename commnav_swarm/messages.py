@@ -9,7 +9,7 @@ rejected by :func:`decode` instead of being misread.
 
 from __future__ import annotations
 
-from typing import Annotated, Any, ClassVar, TypeVar
+from typing import Annotated, Any, ClassVar, Literal, TypeVar
 
 import msgspec
 
@@ -32,13 +32,19 @@ class Message(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=T
 
 
 class Tick(Message, kw_only=True):
-    """World → all, opens step k: the clock and the ground truth physical sensors read (target, robot bodies)."""
+    """World → all, opens step k: the clock and the ground truth physical sensors read (target, robot bodies).
+
+    Under the real-time clock it also carries the wall-clock time it was published and the step period, from which
+    every node derives its phase deadlines.
+    """
 
     description: ClassVar[str] = "step k begins: time, true target, live robots and their true positions"
     t_s: float
     target_m: Point
     robots: tuple[RobotId, ...]
     positions_m: tuple[Point, ...]
+    wall_time_s: float | None = None
+    period_s: float | None = None
 
 
 class Measurement(Message, kw_only=True):
@@ -110,6 +116,20 @@ class RobotReport(Message, kw_only=True):
     estimate_m: Point | None = None
 
 
+class PhaseDone(Message, kw_only=True):
+    """Any node → channel / receivers, lockstep only: "I have sent everything for this phase of step k".
+
+    Senders state how many packets they put on ``tx`` (``sent``); the channel proxy states, per destination node,
+    how many it delivered on ``rx`` (``delivered``). A receiver waits for the marker and for that many packets, so
+    the barrier does not depend on the order in which Zenoh hands different keys to the process.
+    """
+
+    description: ClassVar[str] = "lockstep barrier marker with packet counts"
+    phase: Literal["sense", "fuse", "route_up", "route_down"]
+    sent: Annotated[int, msgspec.Meta(ge=0)] = 0
+    delivered: dict[str, Annotated[int, msgspec.Meta(ge=0)]] = {}
+
+
 class NodeEvent(Message, kw_only=True):
     """Any node → all: lifecycle and fault events (joined, left, lost, rejected input), for the log."""
 
@@ -128,6 +148,7 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     LinkDecision,
     Estimate,
     RobotReport,
+    PhaseDone,
     NodeEvent,
 )
 
@@ -156,12 +177,18 @@ def decode(data: bytes | memoryview, expected: type[M]) -> M:
     try:
         return _decoders[expected].decode(data)
     except msgspec.ValidationError as exc:
-        reason = "wrong_type" if "`type`" in str(exc) else "invalid"
+        reason = "wrong_type" if "$.type`" in str(exc) else "invalid"
         raise RejectedMessage(reason, str(exc)) from None
     except msgspec.DecodeError as exc:
         raise RejectedMessage("malformed", str(exc)) from None
 
 
 def json_schema(t: type[Message]) -> dict[str, Any]:
-    """The JSON Schema of one message type (written into MCAP beside its channel)."""
-    return msgspec.json.schema(t)
+    """The JSON Schema of one message type (written into MCAP beside its channel), rooted at the type itself."""
+    schema = msgspec.json.schema(t)
+    defs = schema.get("$defs", {})
+    root = dict(defs.get(t.__name__, schema))
+    others = {k: v for k, v in defs.items() if k != t.__name__}
+    if others:
+        root["$defs"] = others
+    return root

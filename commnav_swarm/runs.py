@@ -6,11 +6,72 @@ the same everywhere and every error is a :class:`~commnav_swarm.scenario.Scenari
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
+import msgspec
+
 from commnav_swarm import scenario as scenario_mod
-from commnav_swarm.environment import Environment
-from commnav_swarm.scenario import Scenario
+from commnav_swarm.environment import DISC_CLEARANCE_M, Environment
+from commnav_swarm.scenario import RobotSpec, Scenario, ScenarioError
+
+
+def resolve(
+    source: str | Path = scenario_mod.DEFAULT_PRESET,
+    overrides: list[str] | tuple[str, ...] = (),
+    *,
+    mode: str | None = None,
+    steps: int | None = None,
+    seed: int | None = None,
+    robots: int | None = None,
+) -> Scenario:
+    """Load the scenario and apply every option; raises ScenarioError naming what is wrong."""
+    extra = [
+        f"{k}={v!r}" if isinstance(v, str) else f"{k}={v}"
+        for k, v in (("mode", mode), ("steps", steps), ("seed", seed))
+        if v is not None
+    ]
+    s = scenario_mod.load(source, [*overrides, *extra])
+    if robots is not None and robots != len(s.robots):
+        s = with_robot_count(s, robots)
+    return s
+
+
+def with_robot_count(s: Scenario, n: int) -> Scenario:
+    """The scenario with ``n`` robots: its first ``n``, or more robots (of the first robot's radius) added on a
+    square lattice inside its safe disc, nearest to the formation first, 1 m clear of every other body. Robots inside
+    the original disc keep that disc admissible, so the enlarged scenario stays valid."""
+    if n < 1:
+        raise ScenarioError(f"robots: need at least 1 robot, got {n}")
+    if n <= len(s.robots):
+        return msgspec.structs.replace(s, robots=s.robots[:n])
+    disc = Environment.build(s).disc
+    robots = list(s.robots)
+    radius = s.robots[0].radius_m
+    cx = sum(r.position_m[0] for r in s.robots) / len(s.robots)
+    cy = sum(r.position_m[1] for r in s.robots) / len(s.robots)
+    pitch = 2 * radius + 2.0
+    span = int(disc.radius_m // pitch) * 2 + 2
+    candidates = sorted(
+        ((cx + i * pitch, cy + j * pitch) for i in range(-span, span + 1) for j in range(-span, span + 1)),
+        key=lambda p: (math.hypot(p[0] - cx, p[1] - cy), p),
+    )
+    inner = disc.radius_m - radius - DISC_CLEARANCE_M - 1.0
+    for p in candidates:
+        if len(robots) >= n:
+            break
+        if math.hypot(p[0] - disc.center_m[0], p[1] - disc.center_m[1]) > inner:
+            continue
+        if all(math.dist(p, r.position_m) > radius + r.radius_m + 1.0 for r in robots) and all(
+            math.dist(p, o.center_m) > radius + o.radius_m + 1.0 for o in s.obstacles
+        ):
+            robots.append(RobotSpec(position_m=p, radius_m=radius))
+    if len(robots) < n:
+        raise ScenarioError(
+            f"robots: the safe disc (radius {disc.radius_m:.1f} m) has room for only {len(robots)} "
+            f"robots of radius {radius} m, not {n}"
+        )
+    return scenario_mod.from_builtins(scenario_mod.to_builtins(msgspec.structs.replace(s, robots=tuple(robots))))
 
 
 def prepare(
@@ -20,12 +81,8 @@ def prepare(
     mode: str | None = None,
     steps: int | None = None,
     seed: int | None = None,
+    robots: int | None = None,
 ) -> tuple[Scenario, Environment]:
-    """Load, override, validate and derive the environment; raises ScenarioError naming what is wrong."""
-    extra = [
-        f"{k}={v!r}" if isinstance(v, str) else f"{k}={v}"
-        for k, v in (("mode", mode), ("steps", steps), ("seed", seed))
-        if v is not None
-    ]
-    s = scenario_mod.load(source, [*overrides, *extra])
+    """:func:`resolve`, then derive the environment (maps, safe disc)."""
+    s = resolve(source, overrides, mode=mode, steps=steps, seed=seed, robots=robots)
     return s, Environment.build(s)

@@ -185,6 +185,11 @@ def _read_tree(source: str | Path, seen: tuple[str, ...]) -> dict[str, Any]:
     text, origin = _source_text(source)
     if origin in seen:
         raise ScenarioError(f"scenario {origin}: 'extends' forms a cycle through {' -> '.join(seen)}")
+    if origin.endswith(".json"):  # a fully resolved scenario, as `commnav up` hands it to its nodes
+        try:
+            return msgspec.json.decode(text)
+        except msgspec.DecodeError as exc:
+            raise ScenarioError(f"scenario {origin}: not valid JSON: {exc}") from None
     try:
         tree = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

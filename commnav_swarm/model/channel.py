@@ -131,7 +131,8 @@ def los_attenuation_db(a_m: np.ndarray, b_m: np.ndarray, p: ChannelParams) -> np
     t = np.minimum(np.maximum(((c - a) * ab).sum(axis=-1) / len2, 0.0), 1.0)
     off = a + t[..., None] * ab - c
     blocked = (off * off).sum(axis=-1) < np.square(p.obstacle_radii_m)[None, :]
-    return blocked @ np.asarray(p.obstacle_attenuation_db, dtype=float)
+    # A plain row sum, not a BLAS product: its rounding must not depend on how many links share a batch.
+    return (blocked * np.asarray(p.obstacle_attenuation_db, dtype=float)).sum(axis=1)
 
 
 class ChannelModel:

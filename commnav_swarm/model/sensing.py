@@ -62,6 +62,6 @@ def measure(
     robot_m: np.ndarray, target_m: np.ndarray, p: SensingParams, seed: int, robot: int, step: int
 ) -> tuple[float, float]:
     """Draw z_j = x + v_j (Eq. 4), v_j ~ N(0, R_j) built from the *true* target position, keyed by robot and step."""
-    L = cholesky2(noise_covariance(robot_m, target_m, p))
+    (l00, _), (l10, l11) = cholesky2(noise_covariance(robot_m, target_m, p)).tolist()
     n0, n1 = normals(seed, Purpose.SENSING_NOISE, robot, 0, step, 2)
-    return (float(target_m[0]) + L[0, 0] * n0, float(target_m[1]) + L[1, 0] * n0 + L[1, 1] * n1)
+    return (float(target_m[0]) + l00 * n0, float(target_m[1]) + l10 * n0 + l11 * n1)

@@ -26,9 +26,16 @@ class WorldState:
     positions_m: dict[int, Point]
 
 
-def start(env: Environment) -> WorldState:
+def start(env: Environment, robots: list[int] | None = None) -> WorldState:
+    """Step 0 with the given robots (default: every robot of the scenario) at their initial positions."""
     s = env.scenario
-    return WorldState(0, s.target.position_m, {j: r.position_m for j, r in enumerate(s.robots)})
+    ids = range(len(s.robots)) if robots is None else robots
+    return WorldState(0, s.target.position_m, {j: s.robots[j].position_m for j in sorted(ids)})
+
+
+def without(w: WorldState, robot: int) -> WorldState:
+    """The roster without a robot that left the swarm."""
+    return WorldState(w.step, w.target_m, {j: p for j, p in w.positions_m.items() if j != robot})
 
 
 def tick(w: WorldState, env: Environment) -> Tick:
@@ -44,12 +51,17 @@ def tick(w: WorldState, env: Environment) -> Tick:
     )
 
 
-def advance(w: WorldState, reports: dict[int, RobotReport], env: Environment) -> WorldState:
+def advance(w: WorldState, reports: dict[int, RobotReport], env: Environment, keep_missing: bool = False) -> WorldState:
     """Close step k: move the target to x[k+1] and take each live robot's reported q_j[k+1].
 
-    A live robot without a report for this step has left the swarm (it died, or was removed by the clock's
-    bounded wait) and is dropped from the roster.
+    A live robot without a report for this step has left the swarm (it died, or was removed by the lockstep clock's
+    bounded wait) and is dropped from the roster — unless ``keep_missing`` (the real-time clock, where a report
+    can simply be late): then it stays where it was.
     """
     x = next_position(env.target_motion, np.asarray(w.target_m), w.step, env.scenario.seed)
-    positions = {j: reports[j].position_m for j in sorted(w.positions_m) if j in reports}
+    positions = {
+        j: reports[j].position_m if j in reports else w.positions_m[j]
+        for j in sorted(w.positions_m)
+        if j in reports or keep_missing
+    }
     return WorldState(w.step + 1, (float(x[0]), float(x[1])), positions)

@@ -1,0 +1,1 @@
+"""Recording to MCAP, reading runs back, and the Foxglove scene."""

@@ -1,0 +1,310 @@
+"""Writing a run to MCAP, reading it back, summarising and recovering files.
+
+Layout of a file:
+
+* one channel per key (topic = the key below ``commnav/<swarm>``, e.g. ``/tick``, ``/link/0/base``), message
+  encoding ``json`` with the bytes exactly as published, schema encoding ``jsonschema`` with the message type's
+  schema (``commnav.Tick``, ...);
+* ``/scene``: ``foxglove.SceneUpdate`` (JSON) per step, built from the step's messages;
+* ``/_rejected``: what arrived on the swarm's keys but did not decode as that key's type — recorded for the audit
+  trail, never on the channel it claimed;
+* metadata ``commnav``: scenario (JSON), seed, software version, swarm, clock.
+
+Log time is the message's own time (step × dt), publish time the router's timestamp (or the receive time), and the
+sequence counts per channel. Chunks are small (256 kB) and flushed every half second, so a writer killed with
+SIGKILL loses at most the last half second; :func:`recover` rescues every complete chunk of such a file.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any, BinaryIO
+
+from mcap.reader import make_reader
+from mcap.records import Attachment, Channel, Footer, Header, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+from commnav_swarm import __version__
+from commnav_swarm import scenario as scenario_mod
+from commnav_swarm.environment import Environment
+from commnav_swarm.history import History, HistoryBuilder
+from commnav_swarm.keys import Keys
+from commnav_swarm.messages import (
+    MESSAGE_TYPES,
+    Estimate,
+    LinkDecision,
+    NodeEvent,
+    RejectedMessage,
+    RobotReport,
+    Tick,
+    decode,
+    json_schema,
+)
+from commnav_swarm.recording import foxglove_scene
+
+CHUNK_BYTES = 256 * 1024
+FLUSH_EVERY_S = 0.5
+SCENE_TOPIC = "/scene"
+REJECTED_TOPIC = "/_rejected"
+METADATA_NAME = "commnav"
+STEP_WINDOW = 8
+"""Messages more than this many steps behind the latest tick are not recorded as valid (a replay, or garbage)."""
+SCHEMA_PREFIX = "commnav."
+_REJECTED_SCHEMA = {
+    "title": "commnav.Rejected",
+    "description": "bytes that arrived on a swarm key but are not a valid message of that key's type",
+    "type": "object",
+    "properties": {
+        "key": {"type": "string"},
+        "reason": {"type": "string"},
+        "detail": {"type": "string"},
+        "size": {"type": "integer"},
+        "head_b64": {"type": "string"},
+    },
+}
+TYPES_BY_SCHEMA = {SCHEMA_PREFIX + t.__name__: t for t in MESSAGE_TYPES}
+
+
+class McapLog:
+    """Streams a run's messages into an MCAP file (see the module docstring)."""
+
+    def __init__(self, path: Path, keys: Keys, env: Environment, clock: str = "lockstep") -> None:
+        self.path = Path(path)
+        self.keys = keys
+        self.env = env
+        self.dt_ns = round(env.scenario.dt_s * 1e9)
+        self._file: BinaryIO = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        self._writer = Writer(self._file, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library=f"commnav-swarm {__version__}")
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._sequence: Counter[int] = Counter()
+        self.counts: Counter[str] = Counter()  # messages written per topic
+        self.rejected: Counter[str] = Counter()
+        self._writer.add_metadata(
+            METADATA_NAME,
+            {
+                "scenario": scenario_mod.to_json(env.scenario).decode(),
+                "seed": str(env.scenario.seed),
+                "software_version": __version__,
+                "swarm": keys.swarm,
+                "clock": clock,
+                "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            },
+        )
+        self._scene = self._channel(SCENE_TOPIC, foxglove_scene.SCHEMA_NAME, foxglove_scene.SCHEMA)
+        self._rejected = self._channel(REJECTED_TOPIC, "commnav.Rejected", _REJECTED_SCHEMA)
+        self._write(self._scene, 0, 0, json.dumps(foxglove_scene.static_scene(env, 0)).encode())
+        self._step_msgs: dict[int, dict[str, Any]] = {}
+        self._last_tick = -1
+        self._writer.flush()
+        self._last_flush = time.monotonic()
+        self.closed = False
+
+    def _channel(self, topic: str, schema_name: str, schema: dict[str, Any]) -> int:
+        if schema_name not in self._schemas:
+            self._schemas[schema_name] = self._writer.register_schema(
+                name=schema_name, encoding="jsonschema", data=json.dumps(schema).encode()
+            )
+        channel = self._writer.register_channel(
+            topic=topic, message_encoding="json", schema_id=self._schemas[schema_name]
+        )
+        self._channels[topic] = channel
+        return channel
+
+    def _write(self, channel: int, log_ns: int, publish_ns: int, data: bytes) -> None:
+        seq = self._sequence[channel]
+        self._sequence[channel] = seq + 1
+        self._writer.add_message(channel_id=channel, log_time=log_ns, data=data, publish_time=publish_ns, sequence=seq)
+
+    def write(self, key: str, payload: bytes, publish_ns: int | None = None) -> bool:
+        """Record one sample; returns whether it was a valid message of its key's type."""
+        now_ns = time.time_ns()
+        publish_ns = publish_ns or now_ns
+        topic = "/" + self.keys.relative(key)
+        expected = self.keys.expected_type(key)
+        try:
+            if expected is None:
+                raise RejectedMessage("unknown_key", "no message type is defined for this key")
+            msg = decode(payload, expected)
+            problem = self.keys.envelope_error(key, msg, len(self.env.scenario.robots)) or self._step_error(msg)
+            if problem is not None:
+                raise RejectedMessage(*problem)
+        except RejectedMessage as exc:
+            self.rejected[exc.reason] += 1
+            record = {
+                "key": key,
+                "reason": exc.reason,
+                "detail": exc.detail[:300],
+                "size": len(payload),
+                "head_b64": base64.b64encode(payload[:256]).decode(),
+            }
+            self._write(self._rejected, now_ns, publish_ns, json.dumps(record).encode())
+            self.counts[REJECTED_TOPIC] += 1
+            return False
+        channel = self._channels.get(topic)
+        if channel is None:
+            channel = self._channel(topic, SCHEMA_PREFIX + expected.__name__, json_schema(expected))
+        self._write(channel, msg.step * self.dt_ns, publish_ns, bytes(payload))
+        self.counts[topic] += 1
+        self._collect_scene(msg)
+        self.maybe_flush()
+        return True
+
+    def _step_error(self, msg: Any) -> tuple[str, str] | None:
+        """A message far from the run's current step (ticks must come in order); events are exempt."""
+        if isinstance(msg, NodeEvent):
+            return None
+        if isinstance(msg, Tick):
+            if msg.step != self._last_tick + 1 and not (self._last_tick < 0 and msg.step == 0):
+                return "unexpected_step", f"tick {msg.step} after tick {self._last_tick}"
+            self._last_tick = msg.step
+            return None
+        if not self._last_tick - STEP_WINDOW <= msg.step <= self._last_tick + 1:
+            return "unexpected_step", f"step {msg.step} while the run is at step {self._last_tick}"
+        return None
+
+    def _collect_scene(self, msg: Any) -> None:
+        """Keep what the scene of a step needs; emit the scene of step k once tick k + 1 is in."""
+        if isinstance(msg, Tick | Estimate | RobotReport | LinkDecision):
+            box = self._step_msgs.setdefault(msg.step, {"tick": None, "estimate": None, "reports": [], "links": []})
+            if isinstance(msg, Tick):
+                box["tick"] = msg
+                for old in sorted(k for k in self._step_msgs if k < msg.step):
+                    self._emit_scene(old)
+            elif isinstance(msg, Estimate):
+                box["estimate"] = msg
+            elif isinstance(msg, RobotReport):
+                box["reports"].append(msg)
+            else:
+                box["links"].append(msg)
+
+    def _emit_scene(self, step: int) -> None:
+        box = self._step_msgs.pop(step)
+        if box["tick"] is None:
+            return
+        ns = step * self.dt_ns
+        scene = foxglove_scene.step_scene(self.env, ns, box["tick"], box["estimate"], box["reports"], box["links"])
+        self._write(self._scene, ns, ns, json.dumps(scene).encode())
+        self.counts[SCENE_TOPIC] += 1
+
+    def maybe_flush(self) -> None:
+        if time.monotonic() - self._last_flush >= FLUSH_EVERY_S:
+            self._writer.flush()
+            self._last_flush = time.monotonic()
+
+    def close(self) -> None:
+        """Emit the last scenes, write the summary and index, close the file (idempotent)."""
+        if self.closed:
+            return
+        for step in sorted(self._step_msgs):
+            self._emit_scene(step)
+        self._writer.finish()
+        self._file.close()
+        self.closed = True
+
+
+# --- reading -------------------------------------------------------------------------------------------------
+
+
+def read_metadata(path: Path) -> dict[str, str]:
+    with open(path, "rb") as f:
+        for record in make_reader(f).iter_metadata():
+            if record.name == METADATA_NAME:
+                return dict(record.metadata)
+    raise ValueError(f"{path}: no '{METADATA_NAME}' metadata: not a commnav-swarm recording")
+
+
+def read_history(path: Path, env: Environment | None = None) -> History:
+    """The run's History from a recorded file, through the same HistoryBuilder the simulator uses."""
+    if env is None:
+        env = Environment.build(scenario_mod.from_json(read_metadata(path)["scenario"].encode()))
+    builder = HistoryBuilder(env)
+    with open(path, "rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            kind = TYPES_BY_SCHEMA.get(schema.name) if schema is not None else None
+            if kind is not None:
+                builder.observe(channel.topic, decode(message.data, kind))
+    return builder.finish()
+
+
+def info(path: Path) -> dict[str, Any]:
+    """Channels with message counts and schemas, time span, and metadata of a complete file."""
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        if summary is None or summary.statistics is None:
+            raise ValueError(f"{path}: no summary section (an unfinished file? try `commnav log recover`)")
+        stats = summary.statistics
+        channels = []
+        for cid, ch in sorted(summary.channels.items()):
+            schema = summary.schemas.get(ch.schema_id)
+            channels.append(
+                {
+                    "topic": ch.topic,
+                    "schema": schema.name if schema else None,
+                    "messages": stats.channel_message_counts.get(cid, 0),
+                }
+            )
+        meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+    return {
+        "path": str(path),
+        "messages": stats.message_count,
+        "channels": channels,
+        "duration_s": (stats.message_end_time - stats.message_start_time) / 1e9 if stats.message_count else 0.0,
+        "metadata": {k: {kk: vv for kk, vv in v.items() if kk != "scenario"} for k, v in meta.items()},
+    }
+
+
+def recover(src: Path, dst: Path) -> dict[str, int]:
+    """Copy every record of every complete chunk of ``src`` into a new, finished ``dst``.
+
+    A writer killed mid-file leaves no summary or footer, which the indexed reader needs; a streaming read yields
+    each chunk only once it has been read whole, so everything it yields is intact. Schema and channel ids are
+    re-registered (complete files repeat them in their summary).
+    """
+    schemas: dict[int, int] = {0: 0}
+    channels: dict[int, int] = {}
+    copied = 0
+    with open(src, "rb") as f, open(dst, "wb") as out:
+        writer = Writer(out, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
+        started = False
+        try:
+            for record in StreamReader(f, skip_magic=False).records:
+                if isinstance(record, Header):
+                    writer.start(record.profile, record.library)
+                    started = True
+                    continue
+                if not started:
+                    writer.start(profile="", library=f"commnav-swarm {__version__} (recovered)")
+                    started = True
+                if isinstance(record, Schema) and record.id not in schemas:
+                    schemas[record.id] = writer.register_schema(record.name, record.encoding, record.data)
+                elif isinstance(record, Channel) and record.id not in channels:
+                    channels[record.id] = writer.register_channel(
+                        record.topic, record.message_encoding, schemas.get(record.schema_id, 0), record.metadata
+                    )
+                elif isinstance(record, Message) and record.channel_id in channels:
+                    writer.add_message(
+                        channels[record.channel_id], record.log_time, record.data, record.publish_time, record.sequence
+                    )
+                    copied += 1
+                elif isinstance(record, Metadata):
+                    writer.add_metadata(record.name, dict(record.metadata))
+                elif isinstance(record, Attachment):
+                    writer.add_attachment(
+                        record.log_time, record.create_time, record.name, record.media_type, record.data
+                    )
+                elif isinstance(record, Footer):
+                    break
+        except Exception:
+            pass
+        if not started:
+            writer.start(profile="", library=f"commnav-swarm {__version__} (recovered)")
+        writer.finish()
+    return {"messages": copied, "channels": len(channels)}

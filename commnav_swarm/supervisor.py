@@ -1,0 +1,347 @@
+"""``commnav up``: a whole swarm as separate processes on this machine, supervised, recorded, summarised.
+
+It starts a Zenoh router in its own process (a Python session in router mode) unless told to ``--connect`` to an
+existing one, spawns world, channel, base, the robots and the recorder as child processes (``commnav node …``, each
+in its own session so that a terminal's Ctrl-C reaches only the supervisor), shows progress, and at the end computes
+the run's summary from the MCAP file the recorder wrote — i.e. from what the nodes actually did. Children are spawned
+before any Zenoh session is opened here; clients wait for the router, so start order does not matter.
+
+Exit codes: 0 the run completed; 3 it completed but nodes were lost (named on stderr); 1 it failed; 130 it was
+interrupted (every child is stopped and the MCAP file is finished).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import queue
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from commnav_swarm import scenario as scenario_mod
+from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions
+from commnav_swarm.environment import Environment
+from commnav_swarm.keys import BASE, CHANNEL, RECORDER, WORLD, Keys, robot_node
+from commnav_swarm.messages import Estimate, NodeEvent, RejectedMessage, Tick, decode
+from commnav_swarm.runs import resolve
+
+CORE_ROLES = (WORLD, CHANNEL, BASE, RECORDER)
+STOP_GRACE_S = 4.0
+
+
+@dataclass
+class UpOptions:
+    """Everything ``commnav up`` takes."""
+
+    scenario: str = "fig3"
+    overrides: tuple[str, ...] = ()
+    mode: str | None = None
+    robots: int | None = None
+    steps: int | None = None
+    seed: int | None = None
+    clock: str = "lockstep"
+    rate_hz: float | None = None
+    record: Path | None = None
+    listen: str | None = None
+    connect: str | None = None
+    zenoh_config: Path | None = None
+    swarm: str = "default"
+    phase_timeout_s: float = 10.0
+    extra_node_args: dict[str, list[str]] = field(default_factory=dict)  # role → extra CLI arguments
+
+
+@dataclass
+class Child:
+    role: str
+    name: str
+    process: subprocess.Popen[bytes]
+    log_path: Path
+    returncode: int | None = None
+
+
+@dataclass
+class Outcome:
+    """What happened: the summary (if the run produced a readable recording), failures, where things are."""
+
+    exit_code: int
+    summary: dict[str, Any] | None
+    record: Path
+    failures: list[str]
+    logs: Path
+
+
+def free_tcp_port(host: str = "127.0.0.1") -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def client_endpoint(listen: str) -> str:
+    """The endpoint local children use to reach a router listening on ``listen`` (0.0.0.0 → 127.0.0.1)."""
+    proto, _, rest = listen.partition("/")
+    host, _, port = rest.rpartition(":")
+    if host in ("0.0.0.0", "[::]", "::"):
+        host = "127.0.0.1"
+    return f"{proto}/{host}:{port}"
+
+
+def describe_exit(code: int) -> str:
+    if code < 0:
+        return f"was killed by {signal.Signals(-code).name}"
+    return f"exited with code {code}"
+
+
+def last_lines(path: Path, n: int = 3) -> str:
+    try:
+        lines = [ln for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return ""
+    return " | ".join(lines[-n:])
+
+
+class Supervisor:
+    """Runs one swarm (see the module docstring)."""
+
+    def __init__(self, opts: UpOptions, on_progress: Callable[[dict[str, Any]], None] | None = None) -> None:
+        self.opts = opts
+        self.on_progress = on_progress or (lambda _: None)
+        self.scn = resolve(
+            opts.scenario, list(opts.overrides), mode=opts.mode, steps=opts.steps, seed=opts.seed, robots=opts.robots
+        )
+        self.env = Environment.build(self.scn)
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        self.record = Path(opts.record or Path("runs") / f"{self.scn.name}-seed{self.scn.seed}-{stamp}.mcap")
+        self.logs = self.record.with_suffix(".logs")
+        self.keys = Keys(opts.swarm)
+        self.children: list[Child] = []
+        self.stop = threading.Event()
+        self.failures: list[str] = []
+        self.events: queue.SimpleQueue[Tick | Estimate | NodeEvent] = queue.SimpleQueue()
+        self.router: ZenohBus | None = None
+        self.monitor: ZenohBus | None = None
+
+    # --- processes ---------------------------------------------------------------------------------------------
+
+    def node_command(self, role: str, endpoint: str, extra: list[str]) -> list[str]:
+        o = self.opts
+        cmd = [
+            sys.executable,
+            "-m",
+            "commnav_cli.app",
+            "node",
+            role,
+            "--scenario",
+            str(self.scenario_file),
+            "--swarm",
+            o.swarm,
+            "--connect",
+            endpoint,
+            "--clock",
+            o.clock,
+            "--phase-timeout",
+            str(o.phase_timeout_s),
+        ]
+        if o.rate_hz:
+            cmd += ["--rate", str(o.rate_hz)]
+        if o.zenoh_config:
+            cmd += ["--zenoh-config", str(o.zenoh_config)]
+        return cmd + extra + o.extra_node_args.get(role, [])
+
+    def spawn(self, role: str, name: str, endpoint: str, extra: list[str]) -> None:
+        log_path = self.logs / f"{role}{'' if name == role else '-' + name}.log"
+        with open(log_path, "wb") as log:
+            process = subprocess.Popen(
+                self.node_command(role, endpoint, extra),
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+                start_new_session=True,
+                env={**os.environ, "PYTHONUNBUFFERED": "1"},
+            )
+        self.children.append(Child(role, name, process, log_path))
+
+    def spawn_all(self, endpoint: str) -> None:
+        self.spawn(RECORDER, RECORDER, endpoint, ["--record", str(self.record)])
+        self.spawn(CHANNEL, CHANNEL, endpoint, [])
+        self.spawn(BASE, BASE, endpoint, [])
+        for j in range(len(self.scn.robots)):
+            self.spawn("robot", robot_node(j), endpoint, ["--id", str(j)])
+        self.spawn(WORLD, WORLD, endpoint, ["--require", RECORDER])
+
+    def terminate_all(self) -> None:
+        """SIGTERM every live child, wait up to STOP_GRACE_S, then SIGKILL what is left."""
+        for c in self.children:
+            if c.process.poll() is None:
+                c.process.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + STOP_GRACE_S
+        for c in self.children:
+            try:
+                c.process.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                c.process.kill()
+                c.process.wait()
+                self.failures.append(f"{c.role} {c.name} did not stop within {STOP_GRACE_S:g} s and was killed")
+
+    def reap(self) -> list[Child]:
+        """Children that exited since the last call."""
+        ended = []
+        for c in self.children:
+            if c.returncode is None and c.process.poll() is not None:
+                c.returncode = c.process.returncode
+                ended.append(c)
+        return ended
+
+    # --- monitoring --------------------------------------------------------------------------------------------
+
+    def open_sessions(self, endpoint: str) -> None:
+        o = self.opts
+        if o.connect is None:
+            listen = o.listen or endpoint
+            self.router = ZenohBus.open(ZenohOptions(listen=(listen,), mode="router", config_file=o.zenoh_config))
+            self.monitor = self.router
+        else:
+            self.monitor = ZenohBus.open(ZenohOptions(connect=(o.connect,), config_file=o.zenoh_config))
+        for key, kind in (
+            (self.keys.tick, Tick),
+            (self.keys.estimate, Estimate),
+            (self.keys.prefix + "/event/*", NodeEvent),
+        ):
+            self.monitor.subscribe(key, lambda _k, data, _t, kind=kind: self._observe(data, kind))
+
+    def _observe(self, data: bytes, kind: type) -> None:
+        with contextlib.suppress(RejectedMessage):  # the nodes count garbage; the display just ignores it
+            self.events.put(decode(data, kind))
+
+    def close_sessions(self) -> None:
+        if self.monitor is not None and self.monitor is not self.router:
+            self.monitor.close()
+        if self.router is not None:
+            self.router.close()
+
+    # --- the run -----------------------------------------------------------------------------------------------
+
+    def run(self) -> Outcome:
+        self.record.parent.mkdir(parents=True, exist_ok=True)
+        self.logs.mkdir(parents=True, exist_ok=True)
+        self.scenario_file = self.logs / "scenario.json"
+        self.scenario_file.write_bytes(scenario_mod.to_json(self.scn))
+        if self.opts.connect is not None:
+            endpoint = self.opts.connect
+        else:
+            endpoint = client_endpoint(self.opts.listen or f"tcp/127.0.0.1:{free_tcp_port()}")
+        self.spawn_all(endpoint)  # before any session is opened in this process
+        interrupted = False
+        try:
+            self.open_sessions(self.opts.listen or endpoint)
+            interrupted = not self.supervise()
+        finally:
+            self.terminate_all()
+            self.close_sessions()
+        return self.conclude(interrupted)
+
+    def supervise(self) -> bool:
+        """Watch children and progress until the world and the recorder are done; False if interrupted/failed."""
+        progress = Progress(len(self.scn.robots), self.scn.steps, self.scn.sensing.sweet_spot_radius_m)
+        world_done = False
+        while True:
+            if self.stop.is_set():
+                self.failures.append("interrupted")
+                return False
+            ended = self.reap()
+            world_done |= any(c.role == WORLD and c.returncode == 0 for c in ended)
+            for c in ended:
+                if c.returncode == 0:
+                    if c.role == RECORDER and not world_done:
+                        self.failures.append("the recorder exited before the run completed")
+                        return False
+                    continue
+                why = f"{c.role}{'' if c.name == c.role else ' ' + c.name} {describe_exit(c.returncode)}"
+                tail = last_lines(c.log_path)
+                self.failures.append(f"{why}{': ' + tail if tail else ''}")
+                if c.role in CORE_ROLES:
+                    return False
+            recorder = next(c for c in self.children if c.role == RECORDER)
+            if world_done and recorder.returncode is not None:
+                return True
+            try:
+                event = self.events.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            if progress.observe(event):
+                self.on_progress(progress.figures())
+
+    def conclude(self, interrupted: bool) -> Outcome:
+        from commnav_swarm.history import summary
+        from commnav_swarm.recording.mcap_log import read_history
+
+        result = None
+        try:
+            result = summary(read_history(self.record, self.env))
+            result["mcap"] = str(self.record)
+        except Exception as exc:
+            self.failures.append(f"could not read {self.record}: {exc}")
+        lost = [f for f in self.failures if f != "interrupted"]
+        if interrupted:
+            code = 130 if "interrupted" in self.failures else 1
+        elif result is None or result["steps"] < self.scn.steps:
+            code = 1
+        else:
+            code = 3 if lost or result.get("lost_robots") else 0
+        return Outcome(code, result, self.record, self.failures, self.logs)
+
+
+class Progress:
+    """Live figures from ticks and estimates: step, % of robots connected, mean sweet-spot error."""
+
+    def __init__(self, robots: int, steps: int, sweet_spot_radius_m: float) -> None:
+        self.robots = robots
+        self.steps = steps
+        self.r_s = sweet_spot_radius_m
+        self.step = 0
+        self.connected = 0
+        self.reports = 0
+        self.sweet_error_m = float("nan")
+        self.lost: list[str] = []
+
+    def observe(self, event: Tick | Estimate | NodeEvent) -> bool:
+        if isinstance(event, Tick):
+            self.step = event.step + 1
+            x, y = event.target_m
+            errors = [abs(((px - x) ** 2 + (py - y) ** 2) ** 0.5 - self.r_s) for px, py in event.positions_m]
+            self.sweet_error_m = sum(errors) / len(errors) if errors else float("nan")
+            return True
+        if isinstance(event, Estimate):
+            self.connected += len(event.connected)
+            self.reports += self.robots
+            return False
+        if event.event == "robot_lost":
+            self.lost.append(event.node)
+            return True
+        return False
+
+    def figures(self) -> dict[str, Any]:
+        return {
+            "step": self.step,
+            "steps": self.steps,
+            "connected_pct": 100.0 * self.connected / self.reports if self.reports else 100.0,
+            "sweet_spot_error_m": self.sweet_error_m,
+            "lost": list(self.lost),
+        }
+
+
+def run_router(listen: list[str], config: Path | None, stop: threading.Event) -> None:
+    """``commnav router``: a Zenoh router until ``stop`` is set."""
+    bus = ZenohBus.open(ZenohOptions(listen=tuple(listen), mode="router", config_file=config))
+    try:
+        while not stop.wait(0.2):
+            pass
+    finally:
+        bus.close()

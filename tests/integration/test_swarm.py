@@ -1,0 +1,221 @@
+"""The swarm as real processes over loopback Zenoh: determinism, recording, faults, clocks, interoperability."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import time
+from collections import Counter
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+from mcap.stream_reader import StreamReader
+
+from commnav_swarm import messages
+from commnav_swarm.recording.mcap_log import info
+from tests.integration.swarm import LiveSwarm, alive, commnav, summary_of, wait_until
+
+README = Path(__file__).resolve().parents[2] / "README.md"
+
+
+def topic_counts(path: Path) -> Counter[str]:
+    return Counter({ch["topic"]: ch["messages"] for ch in info(path)["channels"]})
+
+
+def events(path: Path) -> list[messages.NodeEvent]:
+    out = []
+    with open(path, "rb") as f:
+        for _schema, channel, msg in make_reader(f).iter_messages():
+            if channel.topic.startswith("/event/"):
+                out.append(messages.decode(msg.data, messages.NodeEvent))
+    return out
+
+
+@pytest.fixture(scope="module")
+def fig3_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, dict, Path]:
+    tmp = tmp_path_factory.mktemp("fig3")
+    record = tmp / "fig3.mcap"
+    up = commnav("up", "--scenario", "fig3", "--clock", "lockstep", "--steps", "200", "--record", str(record), "--json")
+    assert up.returncode == 0, up.stderr[-3000:]
+    sim = commnav("sim", "--scenario", "fig3", "--steps", "200", "--json")
+    return summary_of(up), summary_of(sim), record
+
+
+def test_lockstep_processes_reproduce_the_simulator_fig3(fig3_run) -> None:
+    up, sim, _ = fig3_run
+    assert up["history_sha256"] == sim["history_sha256"]
+    assert {k: v for k, v in up.items() if k != "mcap"} == sim
+
+
+def test_lockstep_processes_reproduce_the_simulator_fig8_with_drops(tmp_path: Path) -> None:
+    up = commnav("up", "--scenario", "fig8", "--steps", "200", "--record", str(tmp_path / "fig8.mcap"), "--json")
+    assert up.returncode == 0, up.stderr[-3000:]
+    sim = summary_of(commnav("sim", "--scenario", "fig8", "--steps", "200", "--json"))
+    result = summary_of(up)
+    assert result["history_sha256"] == sim["history_sha256"]
+    assert result["packets"]["delivered"] < result["packets"]["sent"]  # the channel really dropped packets
+    counts = topic_counts(tmp_path / "fig8.mcap")
+    assert sum(v for t, v in counts.items() if re.fullmatch(r"/tx/\d+/base/info", t)) == 200 * 4
+    assert sum(v for t, v in counts.items() if re.fullmatch(r"/tx/\d+/all/beacon", t)) == 200 * 4
+
+
+def test_the_recording_holds_every_message_with_a_schema(fig3_run) -> None:
+    up, _, record = fig3_run
+    counts = topic_counts(record)
+    steps, n = up["steps"], up["robots"]
+    links = sum(v for t, v in counts.items() if t.startswith("/link/"))
+    assert counts["/tick"] == steps and counts["/estimate"] == steps
+    assert sum(v for t, v in counts.items() if re.fullmatch(r"/tx/\d+/base/meas", t)) == steps * n
+    assert sum(v for t, v in counts.items() if re.fullmatch(r"/report/\d+", t)) == steps * n
+    delivered_up = sum(v for t, v in counts.items() if re.fullmatch(r"/rx/base/\d+/meas", t))
+    controls = sum(v for t, v in counts.items() if re.fullmatch(r"/tx/base/\d+/ctrl", t))
+    assert controls == delivered_up  # one control per measurement that reached the base
+    assert links == up["packets"]["sent"]
+    assert counts["/scene"] == steps + 1  # the static scene, then one per step
+    with open(record, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None
+        for channel in summary.channels.values():
+            schema = summary.schemas[channel.schema_id]
+            assert schema.encoding == "jsonschema" and channel.message_encoding == "json" and schema.data
+        read = sum(1 for _ in reader.iter_messages())
+    assert read == summary.statistics.message_count == sum(counts.values())
+    meta = info(record)["metadata"]["commnav"]
+    assert meta["seed"] == str(up["seed"]) and meta["software_version"]
+
+
+def test_recorder_drops_nothing(fig3_run) -> None:
+    """Every node says how many messages it published; the recording holds exactly that many from each."""
+    _, _, record = fig3_run
+    per_sender: Counter[str] = Counter()
+    with open(record, "rb") as f:
+        for schema, channel, msg in make_reader(f).iter_messages():
+            if schema.name.startswith("commnav.") and channel.topic != "/_rejected":
+                # rx/… carries the original sender's bytes, but the channel proxy published it
+                publisher = "channel" if channel.topic.startswith("/rx/") else json.loads(msg.data)["sender"]
+                per_sender[publisher] += 1
+    stopped = {e.sender: json.loads(e.detail) for e in events(record) if e.event == "stopped"}
+    assert set(stopped) >= {"world", "channel", "base", "0", "1", "2", "3"}
+    for sender, report in stopped.items():
+        assert per_sender[sender] == report["published"], sender
+
+
+def test_kill_9_robot_mid_run(tmp_path: Path) -> None:
+    swarm = LiveSwarm(tmp_path, "--steps", "300", "--phase-timeout", "5")
+    try:
+        swarm.wait_for_step(40)
+        victim = swarm.children()["2"]
+        os.kill(victim, signal.SIGKILL)
+        code, summary, stderr = swarm.finish()
+    finally:
+        swarm.close()
+    assert code == 3, stderr[-2000:]
+    assert "robot 2 was killed by SIGKILL" in stderr
+    assert summary is not None and summary["steps"] == 300 and summary["lost_robots"] == [2]
+    lost = [e for e in events(swarm.record) if e.event == "robot_lost"]
+    assert [e.node for e in lost] == ["2"] and 40 <= lost[0].step < 300
+    assert summary["final"]["positions_m"][2] == [None, None]
+
+
+def test_sigint_stops_every_child_and_leaves_a_complete_file(tmp_path: Path) -> None:
+    swarm = LiveSwarm(tmp_path, "--steps", "100000")
+    try:
+        swarm.wait_for_step(30)
+        children = swarm.children()
+        assert len(children) == 8  # recorder, channel, base, world and four robots
+        swarm.proc.send_signal(signal.SIGINT)
+        t0 = time.monotonic()
+        wait_until(lambda: not any(alive(pid) for pid in children.values()), 5.0, "every child to exit")
+        elapsed = time.monotonic() - t0
+        code, _, _ = swarm.finish(timeout_s=30)
+    finally:
+        swarm.close()
+    assert code == 130 and elapsed < 5.0
+    with open(swarm.record, "rb") as f:
+        reader = make_reader(f)
+        assert reader.get_summary() is not None  # index and footer were written
+        ticks = sum(1 for _ in reader.iter_messages(topics=["/tick"]))
+    assert ticks >= 30
+
+
+def test_sigkill_recorder_then_recover(tmp_path: Path) -> None:
+    swarm = LiveSwarm(tmp_path, "--steps", "100000")
+    try:
+        swarm.wait_for_step(150)
+        os.kill(swarm.children()["recorder"], signal.SIGKILL)
+        code, _, stderr = swarm.finish(timeout_s=60)
+    finally:
+        swarm.close()
+    assert code == 1 and "recorder was killed by SIGKILL" in stderr
+    with open(swarm.record, "rb") as f, pytest.raises(Exception):  # noqa: B017 - any reader error will do
+        make_reader(f).get_summary()
+    complete = 0  # messages in the chunks a streaming read can fully decode
+    with open(swarm.record, "rb") as f:
+        try:
+            for record in StreamReader(f).records:
+                complete += type(record).__name__ == "Message"
+        except Exception:
+            pass
+    out = tmp_path / "recovered.mcap"
+    rec = commnav("log", "recover", str(swarm.record), str(out))
+    assert rec.returncode == 0, rec.stderr
+    with open(out, "rb") as f:
+        reader = make_reader(f)
+        assert reader.get_summary().statistics.message_count == complete
+        assert sum(1 for _ in reader.iter_messages()) == complete > 0
+    assert commnav("log", "info", str(out)).returncode == 0
+
+
+def test_realtime_clock_records_lateness(tmp_path: Path) -> None:
+    record = tmp_path / "rt.mcap"
+    t0 = time.monotonic()
+    up = commnav("up", "--clock", "realtime", "--rate", "20", "--steps", "100", "--record", str(record), "--json")
+    assert up.returncode == 0, up.stderr[-3000:]
+    assert time.monotonic() - t0 >= 5.0  # 100 steps at 20 Hz take five seconds of wall time
+    assert summary_of(up)["steps"] == 100
+    timing = [json.loads(e.detail) for e in events(record) if e.event == "timing"]
+    assert len(timing) == 100
+    assert all(isinstance(t["tick_lag_s"], float) for t in timing)
+    assert sum(t["reports_on_time"] for t in timing) > 0
+
+
+def test_an_independent_client_decodes_the_documented_keys(tmp_path: Path) -> None:
+    """A plain Zenoh client subscribes to the keys of the README's table and decodes them with the types named there."""
+    table = re.findall(r"^\| `([^`]+)` \| (\w+) \|", README.read_text(), flags=re.M)
+    documented = {key: getattr(messages, kind) for key, kind in table if hasattr(messages, kind)}
+    assert {"tick", "estimate", "link/<src>/<dst>", "report/<robot>"} <= documented.keys()
+    import zenoh
+
+    swarm = LiveSwarm(tmp_path, "--steps", "60")
+    seen: Counter[str] = Counter()
+    try:
+        session = zenoh.open(
+            zenoh.Config.from_json5(
+                json.dumps(
+                    {
+                        "mode": "client",
+                        "connect": {"endpoints": [swarm.endpoint]},
+                        "scouting": {"multicast": {"enabled": False}},
+                    }
+                )
+            )
+        )
+        subs = []
+        for key, kind in documented.items():
+            expr = "commnav/default/" + re.sub(r"<[^>]+>", "*", key)
+
+            def on_sample(sample, key=key, kind=kind):
+                messages.decode(sample.payload.to_bytes(), kind)
+                seen[key] += 1
+
+            subs.append(session.declare_subscriber(expr, on_sample))
+        code, _, stderr = swarm.finish()
+        session.close()
+    finally:
+        swarm.close()
+    assert code == 0, stderr[-2000:]
+    assert seen["tick"] > 0 and seen["estimate"] > 0 and seen["link/<src>/<dst>"] > 0 and seen["report/<robot>"] > 0
