@@ -250,26 +250,30 @@ class Supervisor:
     def supervise(self) -> bool:
         """Watch children and progress until the world and the recorder are done; False if interrupted/failed."""
         progress = Progress(len(self.scn.robots), self.scn.steps, self.scn.sensing.sweet_spot_radius_m)
-        world_done = False
+        recorder = next(c for c in self.children if c.role == RECORDER)
+        world = next(c for c in self.children if c.role == WORLD)
         while True:
             if self.stop.is_set():
                 self.failures.append("interrupted")
                 return False
-            ended = self.reap()
-            world_done |= any(c.role == WORLD and c.returncode == 0 for c in ended)
-            for c in ended:
+            for c in self.reap():
                 if c.returncode == 0:
-                    if c.role == RECORDER and not world_done:
-                        self.failures.append("the recorder exited before the run completed")
-                        return False
                     continue
                 why = f"{c.role}{'' if c.name == c.role else ' ' + c.name} {describe_exit(c.returncode)}"
                 tail = last_lines(c.log_path)
                 self.failures.append(f"{why}{': ' + tail if tail else ''}")
                 if c.role in CORE_ROLES:
                     return False
-            recorder = next(c for c in self.children if c.role == RECORDER)
-            if world_done and recorder.returncode is not None:
+            if recorder.returncode == 0:
+                # The recorder finishes once the world announced the end and the nodes stopped; the world's own
+                # exit may trail it by a moment.
+                if world.returncode is None:
+                    with contextlib.suppress(subprocess.TimeoutExpired):
+                        world.process.wait(timeout=STOP_GRACE_S)
+                    self.reap()
+                if world.returncode != 0:
+                    self.failures.append("the recorder exited before the world finished the run")
+                    return False
                 return True
             try:
                 event = self.events.get(timeout=0.1)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import queue
@@ -13,7 +14,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions
-from commnav_swarm.messages import Tick, decode
+from commnav_swarm.messages import RejectedMessage, Tick, decode
 
 
 def free_port() -> int:
@@ -59,7 +60,8 @@ class LiveSwarm:
         self.client.subscribe("commnav/default/tick", lambda _k, data, _t: self._tick(data))
 
     def _tick(self, data: bytes) -> None:
-        self.last_step = max(self.last_step, decode(data, Tick).step)
+        with contextlib.suppress(RejectedMessage):  # tests publish garbage on this key too
+            self.last_step = max(self.last_step, decode(data, Tick).step)
 
     def wait_for_step(self, step: int, timeout_s: float = 120) -> None:
         wait_until(lambda: self.last_step >= step or self.proc.poll() is not None, timeout_s, f"step {step}")

@@ -1,0 +1,240 @@
+"""The swarm as processes: lockstep steps/s against the cost of bare Zenoh hops, proxy throughput, recorder
+completeness and memory per node — all measured in this run (the machine is shared and noisy).
+
+Run: ``python bench/bench_swarm.py [--steps 400] [--robots 4,16,32]``.
+Goals (issue 3): ≥ 800 steps/s at N = 4 with each step ≤ 2.5× the critical path of bare hops; ≥ 100 steps/s at
+N = 32; proxy ≥ 50 k packets/s with SNR sampling and decision logging; the recorder drops nothing; ≤ 80 MB RSS per
+node.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+from mcap.reader import make_reader
+
+from commnav_swarm.messages import encode
+from commnav_swarm.roles import channel, robot, world
+from commnav_swarm.runs import prepare
+from commnav_swarm.supervisor import free_tcp_port
+
+CENTRALIZED_HOPS = 6  # tick → robots → proxy → base → proxy → robots → world (report)
+
+PONG = textwrap.dedent("""
+    import sys, threading, signal
+    from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions
+    mode, endpoint = sys.argv[1], sys.argv[2]
+    opts = ZenohOptions(listen=(endpoint,), mode="peer") if mode == "listen" else ZenohOptions(connect=(endpoint,))
+    bus = ZenohBus.open(opts)
+    bus.subscribe("bench/ping", lambda _k, data, _t: bus.publish_bytes("bench/pong", data))
+    print("READY", flush=True)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    while not stop.wait(0.2):
+        pass
+    bus.close()
+""")
+
+PING = textwrap.dedent("""
+    import sys, json, threading, time
+    from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions
+    mode, endpoint, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
+    opts = ZenohOptions(connect=(endpoint,), mode="peer" if mode == "listen" else "client")
+    bus = ZenohBus.open(opts)
+    got = threading.Event()
+    bus.subscribe("bench/pong", lambda *_: got.set())
+    payload = b"x" * 200
+    rtts = []
+    for i in range(n + 200):
+        got.clear()
+        t = time.perf_counter()
+        bus.publish_bytes("bench/ping", payload)
+        if not got.wait(2.0):
+            continue  # the pong side is not subscribed yet
+        if i >= 200:
+            rtts.append(time.perf_counter() - t)
+    bus.close()
+    print(json.dumps(rtts))
+""")
+
+ROUTER = textwrap.dedent("""
+    import sys, threading, signal
+    from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions
+    bus = ZenohBus.open(ZenohOptions(listen=(sys.argv[1],), mode="router"))
+    print("READY", flush=True)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    while not stop.wait(0.2):
+        pass
+    bus.close()
+""")
+
+
+def spawn(code: str, *args: str) -> subprocess.Popen[str]:
+    p = subprocess.Popen([sys.executable, "-c", code, *args], stdout=subprocess.PIPE, text=True)
+    assert p.stdout is not None and p.stdout.readline().strip() == "READY"
+    return p
+
+
+def ping_pong(relay: bool, n: int) -> list[float]:
+    """Round-trip times of a 200-byte ping-pong between two processes, direct or through one router."""
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    helpers = []
+    if relay:
+        helpers.append(spawn(ROUTER, endpoint))
+        helpers.append(spawn(PONG, "connect", endpoint))
+        mode = "connect"
+    else:
+        helpers.append(spawn(PONG, "listen", endpoint))
+        mode = "listen"
+    try:
+        out = subprocess.run(
+            [sys.executable, "-c", PING, mode, endpoint, str(n)],
+            capture_output=True,
+            text=True,
+            timeout=300,
+            check=True,
+        )
+        return json.loads(out.stdout)
+    finally:
+        for h in helpers:
+            h.terminate()
+            h.wait(timeout=10)
+
+
+def node_rss_mb(pid: int) -> float:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return 0.0
+
+
+def children_of(pid: int) -> dict[int, str]:
+    out = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+                argv = [a.decode() for a in (entry / "cmdline").read_bytes().split(b"\0") if a]
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid and "node" in argv:
+                role = argv[argv.index("node") + 1]
+                out[int(entry.name)] = role + (f" {argv[argv.index('--id') + 1]}" if "--id" in argv else "")
+    return out
+
+
+def swarm_run(robots: int, steps: int, tmp: Path) -> dict:
+    """One `commnav up` run: steps/s from the router timestamps of the ticks, peak RSS per node, drop check."""
+    record = tmp / f"n{robots}.mcap"
+    proc = subprocess.Popen(
+        ["commnav", "up", "--robots", str(robots), "--steps", str(steps), "--record", str(record), "--json"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    peak: dict[str, float] = {}
+    while proc.poll() is None:
+        for pid, name in children_of(proc.pid).items():
+            peak[name] = max(peak.get(name, 0.0), node_rss_mb(pid))
+        time.sleep(0.25)
+    out, err = proc.communicate()
+    if proc.returncode != 0:
+        raise RuntimeError(f"commnav up failed ({proc.returncode}): {err[-2000:]}")
+    ticks, per_sender, stopped = [], Counter(), {}
+    with open(record, "rb") as f:
+        for schema, ch, msg in make_reader(f).iter_messages(log_time_order=False):
+            if not schema.name.startswith("commnav.") or ch.topic == "/_rejected":
+                continue
+            data = json.loads(msg.data)
+            per_sender["channel" if ch.topic.startswith("/rx/") else data["sender"]] += 1
+            if ch.topic == "/tick":
+                ticks.append(msg.publish_time)
+            elif data.get("event") == "stopped":
+                stopped[data["sender"]] = json.loads(data["detail"])["published"]
+    ticks.sort()
+    elapsed = (ticks[-1] - ticks[0]) / 1e9
+    missing = {s: n - per_sender[s] for s, n in stopped.items() if per_sender[s] != n}
+    return {
+        "steps_per_s": (len(ticks) - 1) / elapsed,
+        "peak_rss_mb": peak,
+        "dropped_by_recorder": missing,
+        "summary": json.loads(out),
+    }
+
+
+def proxy_throughput(phases: int) -> float:
+    """Packets/s of the proxy's work per packet: keyed SNR sampling, the keep/drop decision, and encoding the
+    decision and the forwarded bytes (Zenoh I/O excluded; the process run above includes it)."""
+    _scn, env = prepare("fig8", [], robots=16)
+    w = world.start(env)
+    tick = world.tick(w, env)
+    packets = []
+    for j in tick.robots:
+        _, out = robot.sense(robot.start(env, j), tick, env)
+        packets.extend(out)
+    t0 = time.perf_counter()
+    done = 0
+    for _ in range(phases):
+        decisions, _ = channel.process(packets, tick, env)
+        for packet, decision in decisions:
+            encode(decision)
+            if decision.delivered:
+                encode(packet.msg)
+        done += len(decisions)
+    return done / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--steps", type=int, default=400)
+    parser.add_argument("--robots", default="4,16,32")
+    parser.add_argument("--pings", type=int, default=2000)
+    args = parser.parse_args()
+
+    direct = ping_pong(relay=False, n=args.pings)
+    relayed = ping_pong(relay=True, n=args.pings)
+    one_way_relay = statistics.median(relayed) / 2
+    print("bare Zenoh ping-pong, 200 B, two processes (median / p99 round trip):")
+    print(f"  direct        {statistics.median(direct) * 1e6:7.0f} µs / {np.percentile(direct, 99) * 1e6:7.0f} µs")
+    print(f"  through relay {statistics.median(relayed) * 1e6:7.0f} µs / {np.percentile(relayed, 99) * 1e6:7.0f} µs")
+    critical = CENTRALIZED_HOPS * one_way_relay
+    print(
+        f"critical path of a centralized lockstep step: {CENTRALIZED_HOPS} relayed hops = {critical * 1e3:.2f} ms "
+        f"(≤ {1 / critical:.0f} steps/s at best)"
+    )
+
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in (int(x) for x in args.robots.split(",")):
+            r = swarm_run(n, args.steps, Path(tmp))
+            step_s = 1 / r["steps_per_s"]
+            rss = r["peak_rss_mb"]
+            print(
+                f"fig3 lockstep, N = {n:>2}: {r['steps_per_s']:6.1f} steps/s = {step_s * 1e3:6.2f} ms/step = "
+                f"{step_s / critical:4.1f}× the critical path; peak RSS per node max {max(rss.values()):.0f} MB "
+                f"(median {statistics.median(rss.values()):.0f} MB); recorder dropped "
+                f"{sum(r['dropped_by_recorder'].values())} messages"
+            )
+    rate = proxy_throughput(phases=40)
+    print(f"proxy work per packet (SNR sampling + decision + encoding): {rate / 1e3:.0f} k packets/s")
+    print(
+        "goals: ≥ 800 steps/s and ≤ 2.5× at N = 4; ≥ 100 steps/s at N = 32; proxy ≥ 50 k packets/s; "
+        "no recorder drops; ≤ 80 MB RSS per node"
+    )
+
+
+if __name__ == "__main__":
+    main()
