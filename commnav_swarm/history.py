@@ -16,7 +16,7 @@ import numpy as np
 
 from commnav_swarm.environment import Environment
 from commnav_swarm.keys import BASE, node_robot
-from commnav_swarm.messages import Estimate, LinkDecision, Message, NodeEvent, RobotReport, Tick
+from commnav_swarm.messages import Estimate, LinkBatch, LinkDecision, Message, NodeEvent, RobotReport, Tick
 from commnav_swarm.model.workspace import clearances_m
 
 KINDS = ("meas", "info", "ctrl", "beacon")
@@ -103,8 +103,8 @@ class HistoryBuilder:
         """Take one message (the key is not needed: every message says what it is)."""
         if isinstance(msg, Tick):
             self.ticks[msg.step] = msg
-        elif isinstance(msg, LinkDecision):
-            self.links.append(msg)
+        elif isinstance(msg, LinkBatch):
+            self.links.extend(msg.decisions)
         elif isinstance(msg, Estimate):
             self.estimates[msg.step] = msg
         elif isinstance(msg, RobotReport):

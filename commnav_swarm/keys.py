@@ -3,19 +3,18 @@
 | key (under commnav/<swarm>/)  | message        | publisher     | subscribers                  |
 |-------------------------------|----------------|---------------|------------------------------|
 | tick                          | Tick           | world         | robots, channel, base, recorder |
-| tx/<src>/<dst>/<kind>         | Measurement, LocalEstimate, Control, Beacon | robots, base | channel |
-| rx/<dst>/<src>/<kind>         | (same as tx)   | channel       | the receiving node, recorder |
-| link/<src>/<dst>              | LinkDecision   | channel       | recorder                     |
-| estimate                      | Estimate       | base          | world, recorder              |
+| tx/<src>                      | Outbox         | robots, base  | channel                      |
+| rx/<dst>                      | Inbox          | channel       | the node <dst>, recorder     |
+| links                         | LinkBatch      | channel       | recorder                     |
+| estimate                      | Estimate       | base          | recorder, supervisor         |
 | report/<robot>                | RobotReport    | robot         | world, recorder              |
-| done/<node>                   | PhaseDone      | robots, base, channel (lockstep) | channel, base, robots |
 | event/<node>                  | NodeEvent      | any node      | recorder, supervisor         |
 | claim/<token>                 | query → robot id (JSON) | robot without --id | world (queryable)  |
-| alive/<node>                  | liveliness token | every node  | world, channel, base, recorder, supervisor |
+| alive/<node>                  | liveliness token | every node  | world, channel, recorder, supervisor |
 
-Nodes: ``world``, ``channel``, ``base``, ``recorder`` and robots named by their index (``0``, ``1``, ...).
-``<kind>`` is ``meas`` (Measurement), ``info`` (LocalEstimate), ``ctrl`` (Control) or ``beacon`` (Beacon, with
-``<dst>`` = ``all``: the proxy fans a beacon out to every other live robot, one decision per link).
+Nodes: ``world``, ``channel``, ``base``, ``recorder`` and robots named by their index (``0``, ``1``, ...). A packet's
+kind follows from its message type: ``meas`` (Measurement), ``info`` (LocalEstimate), ``ctrl`` (Control), ``beacon``
+(Beacon, addressed to ``all``: the proxy fans it out to every other live robot, one decision per link).
 """
 
 from __future__ import annotations
@@ -24,15 +23,14 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 from commnav_swarm.messages import (
-    Beacon,
+    KIND_OF,
     Control,
     Estimate,
-    LinkDecision,
-    LocalEstimate,
-    Measurement,
+    Inbox,
+    LinkBatch,
     Message,
     NodeEvent,
-    PhaseDone,
+    Outbox,
     RobotReport,
     Tick,
 )
@@ -44,12 +42,7 @@ CHANNEL = "channel"
 RECORDER = "recorder"
 BROADCAST = "all"
 
-KIND_TYPES: dict[str, type[Message]] = {
-    "meas": Measurement,
-    "info": LocalEstimate,
-    "ctrl": Control,
-    "beacon": Beacon,
-}
+KIND_TYPES: dict[str, type[Message]] = {kind: t for t, kind in KIND_OF.items()}
 
 
 def robot_node(robot: int) -> str:
@@ -86,21 +79,19 @@ class Keys:
     def estimate(self) -> str:
         return f"{self.prefix}/estimate"
 
-    def tx(self, src: str, dst: str, kind: str) -> str:
-        return f"{self.prefix}/tx/{src}/{dst}/{kind}"
+    def tx(self, src: str) -> str:
+        return f"{self.prefix}/tx/{src}"
 
-    def rx(self, dst: str, src: str, kind: str) -> str:
-        return f"{self.prefix}/rx/{dst}/{src}/{kind}"
-
-    def rx_for(self, dst: str) -> str:
-        return f"{self.prefix}/rx/{dst}/**"
+    def rx(self, dst: str) -> str:
+        return f"{self.prefix}/rx/{dst}"
 
     @property
     def tx_all(self) -> str:
-        return f"{self.prefix}/tx/**"
+        return f"{self.prefix}/tx/*"
 
-    def link(self, src: str, dst: str) -> str:
-        return f"{self.prefix}/link/{src}/{dst}"
+    @property
+    def links(self) -> str:
+        return f"{self.prefix}/links"
 
     def report(self, robot: int) -> str:
         return f"{self.prefix}/report/{robot_node(robot)}"
@@ -108,13 +99,6 @@ class Keys:
     @property
     def reports(self) -> str:
         return f"{self.prefix}/report/*"
-
-    def done(self, node: str) -> str:
-        return f"{self.prefix}/done/{node}"
-
-    @property
-    def done_all(self) -> str:
-        return f"{self.prefix}/done/*"
 
     def claim(self, token: str) -> str:
         return f"{self.prefix}/claim/{token}"
@@ -139,52 +123,51 @@ class Keys:
 
     def envelope_error(self, key: str, msg: Message, robots: int) -> tuple[str, str] | None:
         """(reason, detail) if ``msg`` cannot have come from the node its key names, or names a robot outside
-        0..robots−1; None if the envelope is consistent. Every node and the recorder apply this check."""
+        0..robots−1; None if the envelope is consistent. Every node and the recorder apply this check, to the
+        message and to every packet it carries."""
         parts = self.relative(key).split("/")
-        nodes = (
-            [p for p in parts[1:] if p != BROADCAST]
-            if parts[0] in ("tx", "rx", "link", "report", "done", "event")
-            else []
-        )
-        robot_field = getattr(msg, "robot", None)
-        for node in [*nodes, *([str(robot_field)] if robot_field is not None else [])]:
-            if node.isdigit() and int(node) >= robots:
-                return "unknown_robot", f"robot {node} is not one of the {robots} robots"
         expected = _sender_of(parts)
         if expected is not None and msg.sender != expected:
             return "sender_mismatch", f"{type(msg).__name__} on {key} from {msg.sender!r}, expected {expected!r}"
-        if robot_field is not None:
-            # A control names the robot it is for; every other robot field names its author.
-            owner = {"tx": parts[2], "rx": parts[1]}.get(parts[0]) if isinstance(msg, Control) else msg.sender
-            if owner is not None and str(robot_field) != owner:
-                return "sender_mismatch", f"robot {robot_field} in {type(msg).__name__} on {key}"
+        named = [parts[1]] if parts[0] in ("tx", "rx", "report", "event") and len(parts) == 2 else []
+        problem = _robots_in_range([*named, *_robot_fields(msg)], robots)
+        if problem is not None:
+            return problem
+        if isinstance(msg, Outbox | Inbox):
+            for packet in msg.packets:
+                inner = packet.msg
+                if inner.step != msg.step:
+                    return "step_mismatch", f"a step-{inner.step} packet in a step-{msg.step} {type(msg).__name__}"
+                author = msg.sender if isinstance(msg, Outbox) else packet.peer
+                addressee = packet.peer if isinstance(msg, Outbox) else parts[1]
+                if inner.sender != author:
+                    return "sender_mismatch", f"a packet from {inner.sender!r} in the {type(msg).__name__} of {author}"
+                owner = addressee if isinstance(inner, Control) else author
+                if str(inner.robot) != owner:
+                    return "sender_mismatch", f"robot {inner.robot} in a {KIND_OF[type(inner)]} packet of {owner}"
+                problem = _robots_in_range([packet.peer], robots)
+                if problem is not None:
+                    return problem
+        elif isinstance(msg, RobotReport) and str(msg.robot) != msg.sender:
+            return "sender_mismatch", f"report of robot {msg.robot} from {msg.sender!r}"
         return None
 
     def relative(self, key: str) -> str:
         """The part of ``key`` after ``commnav/<swarm>/``."""
         return key[len(self.prefix) + 1 :] if key.startswith(self.prefix + "/") else key
 
-    def parse_packet(self, key: str) -> tuple[str, str, str, str] | None:
-        """('tx'|'rx', a, b, kind) for a tx/rx key, else None."""
-        return _parse_packet(self.prefix, key)
+    def node_of(self, key: str) -> str | None:
+        """The node a two-chunk key names (``tx/<src>``, ``rx/<dst>``, ``report/<j>``, ``event/<n>``)."""
+        parts = self.relative(key).split("/")
+        return parts[1] if len(parts) == 2 else None
 
 
-@lru_cache(maxsize=65536)
-def _parse_packet(prefix: str, key: str) -> tuple[str, str, str, str] | None:
-    if not key.startswith(prefix + "/"):
-        return None
-    parts = key[len(prefix) + 1 :].split("/")
-    if len(parts) == 4 and parts[0] in ("tx", "rx"):
-        return parts[0], parts[1], parts[2], parts[3]
-    return None
-
-
-_SINGLE: dict[str, type[Message]] = {"tick": Tick, "estimate": Estimate}
+_SINGLE: dict[str, type[Message]] = {"tick": Tick, "estimate": Estimate, "links": LinkBatch}
 _BY_FIRST: dict[tuple[str, int], type[Message]] = {
-    ("link", 3): LinkDecision,
+    ("tx", 2): Outbox,
+    ("rx", 2): Inbox,
     ("report", 2): RobotReport,
     ("event", 2): NodeEvent,
-    ("done", 2): PhaseDone,
 }
 
 
@@ -195,24 +178,30 @@ def _expected_type(prefix: str, key: str) -> type[Message] | None:
     parts = key[len(prefix) + 1 :].split("/")
     if len(parts) == 1:
         return _SINGLE.get(parts[0])
-    if len(parts) == 4 and parts[0] in ("tx", "rx"):
-        return KIND_TYPES.get(parts[3])
     return _BY_FIRST.get((parts[0], len(parts)))
 
 
 def _sender_of(parts: list[str]) -> str | None:
-    """The node a key says published it (rx/<dst>/<src>/… carries <src>'s bytes)."""
+    """The node a key says published it."""
     head = parts[0]
     if head == "tick":
         return WORLD
     if head == "estimate":
         return BASE
-    if head == "link":
+    if head in ("links", "rx"):
         return CHANNEL
-    if head == "tx" and len(parts) == 4:
+    if head in ("tx", "report", "event") and len(parts) == 2:
         return parts[1]
-    if head == "rx" and len(parts) == 4:
-        return parts[2]
-    if head in ("report", "done", "event") and len(parts) == 2:
-        return parts[1]
+    return None
+
+
+def _robot_fields(msg: Message) -> list[str]:
+    robot = getattr(msg, "robot", None)
+    return [] if robot is None else [str(robot)]
+
+
+def _robots_in_range(nodes: list[str], robots: int) -> tuple[str, str] | None:
+    for node in nodes:
+        if node.isdigit() and int(node) >= robots:
+            return "unknown_robot", f"robot {node} is not one of the {robots} robots"
     return None

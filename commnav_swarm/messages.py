@@ -116,18 +116,50 @@ class RobotReport(Message, kw_only=True):
     estimate_m: Point | None = None
 
 
-class PhaseDone(Message, kw_only=True):
-    """Any node → channel / receivers, lockstep only: "I have sent everything for this phase of step k".
+PacketMessage = Measurement | LocalEstimate | Control | Beacon
+"""What robots and the base send each other (through the proxy)."""
 
-    Senders state how many packets they put on ``tx`` (``sent``); the channel proxy states, per destination node,
-    how many it delivered on ``rx`` (``delivered``). A receiver waits for the marker and for that many packets, so
-    the barrier does not depend on the order in which Zenoh hands different keys to the process.
+KIND_OF: dict[type, str] = {Measurement: "meas", LocalEstimate: "info", Control: "ctrl", Beacon: "beacon"}
+"""The kind of a packet, by its message type (``meas``, ``info``, ``ctrl``, ``beacon``)."""
+
+
+class Addressed(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """One packet inside an Outbox (``peer`` is its destination) or an Inbox (``peer`` is its source)."""
+
+    peer: NodeName
+    msg: PacketMessage
+
+
+class Outbox(Message, kw_only=True):
+    """A node → the channel proxy: every packet it sends in one phase of step k (possibly none).
+
+    One message per sender and phase is both the traffic and the lockstep barrier: the proxy routes a phase once
+    the outbox of every live sender is in. A beacon is addressed to ``all``.
     """
 
-    description: ClassVar[str] = "lockstep barrier marker with packet counts"
-    phase: Literal["sense", "fuse", "route_up", "route_down"]
-    sent: Annotated[int, msgspec.Meta(ge=0)] = 0
-    delivered: dict[str, Annotated[int, msgspec.Meta(ge=0)]] = {}
+    description: ClassVar[str] = "a node's packets for one phase (robot: sense, base: fuse)"
+    phase: Literal["sense", "fuse"]
+    packets: tuple[Addressed, ...] = ()
+
+
+class LinkBatch(Message, kw_only=True):
+    """The channel proxy → the log: the decision on every packet of one phase (SNR, threshold, delivered)."""
+
+    description: ClassVar[str] = "the proxy's keep/drop decision on every packet of one phase"
+    phase: Literal["route_up", "route_down", "realtime"]
+    decisions: tuple[LinkDecision, ...] = ()
+
+
+class Inbox(Message, kw_only=True):
+    """The channel proxy → one node: the packets delivered to it in a phase of step k (possibly none).
+
+    Lockstep: the base gets one after the up phase (``route_up``); each robot gets one after the down phase
+    (``route_down``) holding everything it received in the step — beacons from the up phase and its control.
+    """
+
+    description: ClassVar[str] = "the packets the proxy delivered to one node in a phase"
+    phase: Literal["route_up", "route_down", "realtime"]
+    packets: tuple[Addressed, ...] = ()
 
 
 class NodeEvent(Message, kw_only=True):
@@ -148,7 +180,9 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     LinkDecision,
     Estimate,
     RobotReport,
-    PhaseDone,
+    Outbox,
+    Inbox,
+    LinkBatch,
     NodeEvent,
 )
 

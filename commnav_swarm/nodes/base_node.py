@@ -1,10 +1,10 @@
 """The base-station process: fuses what the proxy delivered and (centralized) sends every connected robot its control.
 
-Subscribes: ``tick``, ``rx/base/**`` (measurements or local estimates), ``done/channel``, ``event/world``.
-Publishes: ``estimate``, ``tx/base/<j>/ctrl``, ``done/base``.
+Subscribes: ``tick``, ``rx/base`` (its Inbox: measurements or local estimates), ``event/world``.
+Publishes: ``estimate``, ``tx/base`` (its Outbox: the controls; empty when decentralized).
 
-Lockstep: it fuses step k once the proxy's up-route marker is in and exactly the packets it announced for the base
-have arrived (bounded by the phase timeout). Real time: it fuses at 40 % of the step period with what has arrived.
+Lockstep: it fuses step k when its up-phase Inbox arrives (bounded by the phase timeout). Real time: it fuses at 40 %
+of the step period with whatever has arrived; later packets are late, and their lateness is recorded.
 """
 
 from __future__ import annotations
@@ -12,23 +12,23 @@ from __future__ import annotations
 import json
 import time
 
-from commnav_swarm.keys import BASE, CHANNEL, WORLD, node_robot
-from commnav_swarm.messages import PhaseDone, Tick
-from commnav_swarm.nodes.common import FUSE_SHARE, NodeOptions, step_ok
+from commnav_swarm.keys import BASE, WORLD
+from commnav_swarm.messages import Inbox, Tick
+from commnav_swarm.nodes.common import FUSE_SHARE, NodeLoop, NodeOptions, step_ok
 from commnav_swarm.nodes.runtime import Inbound, Liveness, NodeRuntime, Stopped
-from commnav_swarm.packet import Packet
-from commnav_swarm.roles import base
+from commnav_swarm.packet import Packet, outbox
+from commnav_swarm.roles import base, channel
 from commnav_swarm.runs import prepare
 
 
-class BaseNode:
+class BaseNode(NodeLoop):
     def __init__(self, opts: NodeOptions) -> None:
         self.opts = opts
         self.scn, self.env = prepare(opts.scenario, list(opts.overrides))
         self.rt = NodeRuntime("base", BASE, opts.keys, opts.zenoh, len(self.scn.robots))
         self.ticks: dict[int, Tick] = {}
-        self.rx: dict[int, dict[tuple[str, str], Packet]] = {}
-        self.route_up: dict[int, PhaseDone] = {}
+        self.inboxes: dict[int, list[Packet]] = {}
+        self.complete: set[int] = set()  # steps whose lockstep Inbox arrived
         self.step = 0
         self.finished = False
         self.late: list[float] = []
@@ -42,51 +42,33 @@ class BaseNode:
                 self.ticks[msg.step] = msg
         elif key == keys.event(WORLD):
             self.finished |= msg.event == "run_complete"
-        elif key == keys.done(CHANNEL):
-            if msg.phase == "route_up" and step_ok(self.rt, key, msg.step, self.step):
-                self.route_up[msg.step] = msg
-        else:
-            self.take_packet(item)
+        elif isinstance(msg, Inbox):
+            self.take_inbox(item, msg)
 
-    def take_packet(self, item: Inbound) -> None:
-        parsed = self.rt.keys.parse_packet(item.key)
-        assert parsed is not None and parsed[0] == "rx"
-        _, _dst, src, kind = parsed
-        msg = item.msg
-        if node_robot(src) is None or kind not in ("meas", "info"):
-            self.rt.reject("unexpected_packet", item.key, f"{kind} from {src} is not an uplink")
+    def take_inbox(self, item: Inbound, msg: Inbox) -> None:
+        if any(a.peer == BASE or type(a.msg).__name__ == "Control" for a in msg.packets):
+            self.rt.reject("unexpected_packet", item.key, "the base only receives uplinks from robots")
         elif self.opts.realtime and msg.step < self.step:
             tick = self.ticks.get(msg.step)
-            if tick is not None and tick.wall_time_s is not None:
+            if tick is not None and tick.wall_time_s is not None and tick.period_s is not None:
                 self.late.append(item.received_s - (tick.wall_time_s + FUSE_SHARE * tick.period_s))
         elif step_ok(self.rt, item.key, msg.step, self.step):
-            box = self.rx.setdefault(msg.step, {})
-            if (src, kind) in box:
-                self.rt.reject("duplicate", item.key, f"second {kind} from {src} in step {msg.step}")
-            else:
-                box[(src, kind)] = Packet(src, BASE, kind, msg)
-
-    def pump_until(self, done, deadline: float) -> bool:
-        while not done():
-            item = self.rt.next(deadline - time.monotonic())
-            if item is None:
-                return done()
-            self.handle(item)
-        return True
+            if msg.step in self.complete:
+                self.rt.reject("duplicate", item.key, f"second inbox for step {msg.step}")
+                return
+            self.inboxes.setdefault(msg.step, []).extend(channel.inbox_packets(msg, BASE))
+            if not self.opts.realtime:
+                self.complete.add(msg.step)
 
     def run(self) -> int:
         rt = self.rt
         rt.open()
-        for pattern in (rt.keys.tick, rt.keys.rx_for(BASE), rt.keys.done(CHANNEL), rt.keys.event(WORLD)):
+        for pattern in (rt.keys.tick, rt.keys.rx(BASE), rt.keys.event(WORLD)):
             rt.subscribe(pattern)
         rt.announce()
         state = base.start(self.env)
         try:
-            while not self.finished:
-                if not self.pump_until(lambda: self.step in self.ticks or self.finished, time.monotonic() + 3600):
-                    continue
-                if self.finished:
-                    break
+            while self.next_step():
                 state = self.do_step(state, self.ticks.pop(self.step))
                 self.step += 1
             return 0
@@ -103,22 +85,12 @@ class BaseNode:
             if self.late:
                 rt.event("late", BASE, json.dumps({"step": k, "lateness_s": self.late}), step=k)
                 self.late = []
-        else:
-
-            def all_in() -> bool:
-                marker = self.route_up.get(k)
-                return marker is not None and len(self.rx.get(k, {})) >= marker.delivered.get(BASE, 0)
-
-            if not self.pump_until(all_in, time.monotonic() + self.opts.phase_timeout_s):
-                rt.event("phase_timeout", BASE, f"fusing step {k} without the proxy's full delivery", step=k)
-        inbox = list(self.rx.pop(k, {}).values())
-        state, estimate, downlink = base.step(state, k, inbox, self.env)
+        elif not self.pump_until(lambda: k in self.complete, time.monotonic() + self.opts.phase_timeout_s):
+            rt.event("phase_timeout", BASE, f"fusing step {k} without the proxy's delivery", step=k)
+        state, estimate, downlink = base.step(state, k, self.inboxes.pop(k, []), self.env)
+        rt.publish(rt.keys.tx(BASE), outbox(k, BASE, "fuse", downlink))
         rt.publish(rt.keys.estimate, estimate)
-        for p in downlink:
-            rt.publish(rt.keys.tx(p.src, p.dst, p.kind), p.msg)
-        if not self.opts.realtime:
-            rt.publish(rt.keys.done(BASE), PhaseDone(step=k, sender=BASE, phase="fuse", sent=len(downlink)))
-        self.route_up.pop(k, None)
+        self.complete.discard(k)
         return state
 
 

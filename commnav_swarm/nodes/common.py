@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,6 +39,37 @@ class NodeOptions:
     @property
     def realtime(self) -> bool:
         return self.clock == "realtime"
+
+
+class NodeLoop:
+    """The waiting loop every node shares: feed inbox items to ``handle`` until a condition holds or a deadline.
+
+    Subclasses provide ``rt`` (their NodeRuntime), ``handle(item)``, and the ``step``, ``ticks`` and ``finished``
+    attributes that :meth:`next_step` reads.
+    """
+
+    rt: NodeRuntime
+    step: int
+    ticks: dict
+    finished: bool
+
+    def handle(self, item) -> None:  # pragma: no cover - every node overrides it
+        raise NotImplementedError
+
+    def pump_until(self, done, deadline: float) -> bool:
+        """Handle inbox items until ``done()`` or the monotonic ``deadline``; returns whether ``done()`` held."""
+        while not done():
+            item = self.rt.next(deadline - time.monotonic())
+            if item is None:
+                return done()
+            self.handle(item)
+        return True
+
+    def next_step(self) -> bool:
+        """Wait for the tick of the current step; False once the world has announced the end of the run."""
+        while not self.finished and self.step not in self.ticks:
+            self.pump_until(lambda: self.step in self.ticks or self.finished, time.monotonic() + 3600)
+        return not self.finished
 
 
 def step_ok(rt: NodeRuntime, key: str, step: int, current: int) -> bool:

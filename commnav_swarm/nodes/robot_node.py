@@ -1,11 +1,10 @@
 """A robot process: senses the target, talks only through the channel proxy, moves.
 
-Subscribes: ``tick``, ``rx/<j>/**`` (controls and beacons the proxy delivered), ``done/channel``, ``event/world``.
-Publishes: ``tx/<j>/...`` (measurement or local estimate to the base; beacons), ``done/<j>``, ``report/<j>``.
+Subscribes: ``tick``, ``rx/<j>`` (its Inbox: controls and beacons the proxy delivered), ``event/world``.
+Publishes: ``tx/<j>`` (its Outbox: measurement or local estimate for the base, beacons), ``report/<j>``.
 
-Lockstep: after sensing it waits for the proxy's two route markers of the step and for exactly the packets they
-announce for this robot (bounded by the phase timeout), then acts. Real time: it acts at 80 % of the step period with
-whatever has arrived; later packets are late, and their lateness is recorded.
+Lockstep: after sensing it waits for its Inbox of the step (bounded by the phase timeout), then acts. Real time: it
+acts at 80 % of the step period with whatever has arrived; later packets are late, and their lateness is recorded.
 """
 
 from __future__ import annotations
@@ -14,16 +13,16 @@ import json
 import time
 import uuid
 
-from commnav_swarm.keys import CHANNEL, WORLD, robot_node
-from commnav_swarm.messages import PhaseDone, Tick
-from commnav_swarm.nodes.common import ACT_SHARE, NodeOptions, step_ok
+from commnav_swarm.keys import WORLD, robot_node
+from commnav_swarm.messages import Inbox, Tick
+from commnav_swarm.nodes.common import ACT_SHARE, NodeLoop, NodeOptions, step_ok
 from commnav_swarm.nodes.runtime import Inbound, Liveness, NodeRuntime, Stopped
-from commnav_swarm.packet import Packet
-from commnav_swarm.roles import robot
+from commnav_swarm.packet import Packet, outbox
+from commnav_swarm.roles import channel, robot
 from commnav_swarm.runs import prepare
 
 
-class RobotNode:
+class RobotNode(NodeLoop):
     def __init__(self, opts: NodeOptions, robot_id: int | None) -> None:
         self.opts = opts
         self.scn, self.env = prepare(opts.scenario, list(opts.overrides))
@@ -31,8 +30,8 @@ class RobotNode:
         name = "unclaimed" if robot_id is None else robot_node(robot_id)
         self.rt = NodeRuntime("robot", name, opts.keys, opts.zenoh, len(self.scn.robots))
         self.ticks: dict[int, Tick] = {}
-        self.rx: dict[int, dict[tuple[str, str], Packet]] = {}
-        self.route_done: dict[tuple[int, str], PhaseDone] = {}
+        self.inboxes: dict[int, list[Packet]] = {}
+        self.complete: set[int] = set()
         self.finished = False
         self.step = 0
         self.late: list[float] = []
@@ -49,7 +48,8 @@ class RobotNode:
                 if "robot" in answer:
                     return int(answer["robot"])
                 raise RuntimeError(f"the world refused an id: {answer.get('error')}")
-            time.sleep(0.2)  # no world yet: it answers as soon as it is up
+            if self.rt.stop.wait(0.2):  # no world yet: it answers as soon as it is up
+                raise Stopped
 
     def handle(self, item: Inbound | Liveness) -> None:
         if isinstance(item, Liveness):
@@ -60,46 +60,25 @@ class RobotNode:
                 self.ticks[msg.step] = msg
         elif key == self.rt.keys.event(WORLD):
             self.finished |= msg.event == "run_complete"
-        elif key == self.rt.keys.done(CHANNEL):
-            if msg.phase in ("route_up", "route_down") and step_ok(self.rt, key, msg.step, self.step):
-                self.route_done[(msg.step, msg.phase)] = msg
-        else:
-            self.take_packet(item)
+        elif isinstance(msg, Inbox):
+            self.take_inbox(item, msg)
 
-    def take_packet(self, item: Inbound) -> None:
-        parsed = self.rt.keys.parse_packet(item.key)
-        assert parsed is not None and parsed[0] == "rx"
-        _, _dst, src, kind = parsed
-        msg = item.msg
+    def take_inbox(self, item: Inbound, msg: Inbox) -> None:
+        me = robot_node(self.robot_id)
         if self.opts.realtime and msg.step < self.step:
             self.late.append(item.received_s - self.act_deadline(self.ticks.get(msg.step)))
         elif step_ok(self.rt, item.key, msg.step, self.step):
-            box = self.rx.setdefault(msg.step, {})
-            if (src, kind) in box:
-                self.rt.reject("duplicate", item.key, f"second {kind} from {src} in step {msg.step}")
-            else:
-                box[(src, kind)] = Packet(src, robot_node(self.robot_id), kind, msg)
+            if msg.step in self.complete:
+                self.rt.reject("duplicate", item.key, f"second inbox for step {msg.step}")
+                return
+            self.inboxes.setdefault(msg.step, []).extend(channel.inbox_packets(msg, me))
+            if not self.opts.realtime:
+                self.complete.add(msg.step)
 
     def act_deadline(self, tick: Tick | None) -> float:
         if tick is None or tick.wall_time_s is None or tick.period_s is None:
             return 0.0
         return tick.wall_time_s + ACT_SHARE * tick.period_s
-
-    def pump_until(self, done, deadline: float) -> bool:
-        while not done():
-            item = self.rt.next(deadline - time.monotonic())
-            if item is None:
-                return done()
-            self.handle(item)
-        return True
-
-    def expected_rx(self, k: int) -> int | None:
-        """Packets the proxy announced for this robot in step k, once both route markers are in."""
-        markers = [self.route_done.get((k, phase)) for phase in ("route_up", "route_down")]
-        if None in markers:
-            return None
-        me = robot_node(self.robot_id)
-        return sum(m.delivered.get(me, 0) for m in markers if m is not None)
 
     def run(self) -> int:
         rt = self.rt
@@ -111,15 +90,11 @@ class RobotNode:
             if not 0 <= self.robot_id < len(self.scn.robots):
                 raise RuntimeError(f"robot id {self.robot_id} is not in the scenario (0..{len(self.scn.robots) - 1})")
             me = robot_node(self.robot_id)
-            for pattern in (rt.keys.tick, rt.keys.rx_for(me), rt.keys.done(CHANNEL), rt.keys.event(WORLD)):
+            for pattern in (rt.keys.tick, rt.keys.rx(me), rt.keys.event(WORLD)):
                 rt.subscribe(pattern)
             rt.announce()
             state = robot.start(self.env, self.robot_id)
-            while not self.finished:
-                if not self.pump_until(lambda: self.step in self.ticks or self.finished, time.monotonic() + 3600):
-                    continue
-                if self.finished:
-                    break
+            while self.next_step():
                 tick = self.ticks.pop(self.step)
                 if self.robot_id not in tick.robots:
                     rt.log.warning("dropped from the roster at step %d; leaving", tick.step)
@@ -134,28 +109,18 @@ class RobotNode:
 
     def do_step(self, state: robot.RobotState, tick: Tick) -> robot.RobotState:
         rt, k, me = self.rt, tick.step, robot_node(self.robot_id)
-        state, outbox = robot.sense(state, tick, self.env)
-        for p in outbox:
-            rt.publish(rt.keys.tx(p.src, p.dst, p.kind), p.msg)
-        if not self.opts.realtime:
-            rt.publish(rt.keys.done(me), PhaseDone(step=k, sender=me, phase="sense", sent=len(outbox)))
-
-            def all_in() -> bool:
-                n = self.expected_rx(k)
-                return n is not None and len(self.rx.get(k, {})) >= n
-
-            if not self.pump_until(all_in, time.monotonic() + self.opts.phase_timeout_s):
-                rt.event("phase_timeout", me, f"acting at step {k} without the proxy's full delivery", step=k)
-        else:
+        state, packets = robot.sense(state, tick, self.env)
+        rt.publish(rt.keys.tx(me), outbox(k, me, "sense", packets))
+        if self.opts.realtime:
             self.pump_until(lambda: False, time.monotonic() + max(0.0, self.act_deadline(tick) - time.time()))
             if self.late:
                 rt.event("late", me, json.dumps({"step": k, "lateness_s": [round(x, 6) for x in self.late]}), step=k)
                 self.late = []
-        inbox = list(self.rx.pop(k, {}).values())
-        state, report = robot.act(state, tick, inbox, self.env)
+        elif not self.pump_until(lambda: k in self.complete, time.monotonic() + self.opts.phase_timeout_s):
+            rt.event("phase_timeout", me, f"acting at step {k} without the proxy's delivery", step=k)
+        state, report = robot.act(state, tick, self.inboxes.pop(k, []), self.env)
         rt.publish(rt.keys.report(self.robot_id), report)
-        for old in [s for s in self.route_done if s[0] <= k]:
-            del self.route_done[old]
+        self.complete.discard(k)
         return state
 
 

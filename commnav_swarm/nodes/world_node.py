@@ -16,15 +16,17 @@ import json
 import threading
 import time
 
+import msgspec
+
 from commnav_swarm.keys import BASE, CHANNEL, WORLD, node_robot, robot_node
-from commnav_swarm.messages import RobotReport
-from commnav_swarm.nodes.common import NodeOptions
+from commnav_swarm.messages import RobotReport, Tick
+from commnav_swarm.nodes.common import NodeLoop, NodeOptions
 from commnav_swarm.nodes.runtime import Inbound, Liveness, NodeRuntime, Stopped
 from commnav_swarm.roles import world
 from commnav_swarm.runs import prepare
 
 
-class WorldNode:
+class WorldNode(NodeLoop):
     def __init__(self, opts: NodeOptions) -> None:
         self.opts = opts
         self.scn, self.env = prepare(opts.scenario, list(opts.overrides))
@@ -35,6 +37,7 @@ class WorldNode:
         self.reports: dict[int, RobotReport] = {}
         self.step = 0
         self.state: world.WorldState | None = None
+        self.late: list[float] = []
 
     # --- robot ids ---------------------------------------------------------------------------------------------
 
@@ -87,14 +90,6 @@ class WorldNode:
         self.rt.log.warning("robot %d lost at step %d: %s", robot, self.step, why)
         self.rt.event("robot_lost", robot_node(robot), why, step=self.step)
 
-    def pump_until(self, done, deadline: float) -> bool:
-        while not done():
-            item = self.rt.next(deadline - time.monotonic())
-            if item is None:
-                return done()
-            self.handle(item)
-        return True
-
     # --- the run -----------------------------------------------------------------------------------------------
 
     def wait_for_swarm(self) -> list[int]:
@@ -124,7 +119,6 @@ class WorldNode:
         bus.serve(rt.keys.claim_all, self.answer_claim)
         rt.announce()
         self.period_s = 1.0 / self.opts.rate_hz if self.opts.rate_hz else self.scn.dt_s
-        self.late: list[float] = []
         try:
             present = self.wait_for_swarm()
             self.state = world.start(self.env, present)
@@ -178,9 +172,7 @@ class WorldNode:
         self.state = world.advance(self.state, self.reports, self.env)
 
 
-def _with_wall_clock(tick, wall_time_s: float, period_s: float):
-    import msgspec
-
+def _with_wall_clock(tick: Tick, wall_time_s: float, period_s: float) -> Tick:
     return msgspec.structs.replace(tick, wall_time_s=wall_time_s, period_s=period_s)
 
 

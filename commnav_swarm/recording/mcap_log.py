@@ -37,7 +37,7 @@ from commnav_swarm.keys import Keys
 from commnav_swarm.messages import (
     MESSAGE_TYPES,
     Estimate,
-    LinkDecision,
+    LinkBatch,
     NodeEvent,
     RejectedMessage,
     RobotReport,
@@ -171,7 +171,7 @@ class McapLog:
 
     def _collect_scene(self, msg: Any) -> None:
         """Keep what the scene of a step needs; emit the scene of step k once tick k + 1 is in."""
-        if isinstance(msg, Tick | Estimate | RobotReport | LinkDecision):
+        if isinstance(msg, Tick | Estimate | RobotReport | LinkBatch):
             box = self._step_msgs.setdefault(msg.step, {"tick": None, "estimate": None, "reports": [], "links": []})
             if isinstance(msg, Tick):
                 box["tick"] = msg
@@ -182,7 +182,7 @@ class McapLog:
             elif isinstance(msg, RobotReport):
                 box["reports"].append(msg)
             else:
-                box["links"].append(msg)
+                box["links"].extend(msg.decisions)
 
     def _emit_scene(self, step: int) -> None:
         box = self._step_msgs.pop(step)

@@ -4,17 +4,39 @@ Base links (one end is the base) use K_b and γ_t; robot–robot links use K_r a
 endpoints' true positions at step k (from the world's Tick), with the keyed fading draw of (link, step), so the
 proxy process and the simulator make the same decision for the same packet. A beacon addressed to ``all`` fans out
 to every other live robot, one decision per link.
+
+A lockstep step has two routing phases. Up: the robots' outboxes; what reaches the base goes out at once in the
+base's Inbox, what reaches robots (beacons) is held. Down: the base's outbox; every live robot then gets one Inbox
+with all it received in the step. Real time: each outbox is routed when it arrives and delivered at once.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from commnav_swarm.environment import Environment
 from commnav_swarm.keys import BASE, BROADCAST, CHANNEL, node_robot, robot_node
-from commnav_swarm.messages import LinkDecision, Tick
+from commnav_swarm.messages import KIND_OF, Addressed, Inbox, LinkBatch, LinkDecision, Outbox, Tick
 from commnav_swarm.model.channel import delivered
 from commnav_swarm.packet import Packet
+
+
+@dataclass(frozen=True)
+class Routed:
+    """One routing phase: the decisions to log, the inboxes to publish now, robot packets held for later."""
+
+    decisions: LinkBatch
+    inboxes: dict[str, Inbox]
+    held: dict[str, list[Addressed]] = field(default_factory=dict)
+    unroutable: int = 0
+
+
+def unpack(outboxes: list[Outbox]) -> list[Packet]:
+    """The packets of some outboxes, in sender order (robots by index, the base last)."""
+    order = sorted(outboxes, key=lambda o: (o.sender == BASE, int(o.sender) if o.sender.isdigit() else 0))
+    return [Packet(o.sender, a.peer, KIND_OF[type(a.msg)], a.msg) for o in order for a in o.packets]
 
 
 def expand(packets: list[Packet], tick: Tick) -> list[Packet]:
@@ -63,6 +85,62 @@ def route(packets: list[Packet], tick: Tick, env: Environment) -> list[tuple[Pac
     return [d for d in out if d is not None]
 
 
+def process(packets: list[Packet], tick: Tick, env: Environment) -> tuple[list[tuple[Packet, LinkDecision]], int]:
+    """Fan out broadcasts, drop unroutable packets, decide the rest; also how many were unroutable (an unknown or
+    dead endpoint)."""
+    expanded = expand(packets, tick)
+    ok = [p for p in expanded if routable(p, tick)]
+    return route(ok, tick, env), len(expanded) - len(ok)
+
+
+def route_up(outboxes: list[Outbox], tick: Tick, env: Environment) -> Routed:
+    """The robots' outboxes of step k: the base's Inbox now, robot-bound deliveries held for the down phase."""
+    decisions, unroutable = process(unpack(outboxes), tick, env)
+    to_base, held = [], {}
+    for p, d in decisions:
+        if d.delivered:
+            item = Addressed(peer=p.src, msg=p.msg)
+            (to_base.append(item) if p.dst == BASE else held.setdefault(p.dst, []).append(item))
+    k = tick.step
+    inbox = Inbox(step=k, sender=CHANNEL, phase="route_up", packets=tuple(to_base))
+    return Routed(_batch(k, "route_up", decisions), {BASE: inbox}, held, unroutable)
+
+
+def route_down(outboxes: list[Outbox], tick: Tick, env: Environment, held: dict[str, list[Addressed]]) -> Routed:
+    """The base's outbox of step k: every live robot's Inbox with all it received in the step."""
+    decisions, unroutable = process(unpack(outboxes), tick, env)
+    box = {robot_node(j): list(held.get(robot_node(j), [])) for j in tick.robots}
+    for p, d in decisions:
+        if d.delivered and p.dst in box:
+            box[p.dst].append(Addressed(peer=p.src, msg=p.msg))
+    k = tick.step
+    inboxes = {
+        dst: Inbox(step=k, sender=CHANNEL, phase="route_down", packets=tuple(items)) for dst, items in box.items()
+    }
+    return Routed(_batch(k, "route_down", decisions), inboxes, {}, unroutable)
+
+
+def route_now(outbox: Outbox, tick: Tick, env: Environment) -> Routed:
+    """Real time: one outbox routed on arrival; an Inbox for every node that received something."""
+    decisions, unroutable = process(unpack([outbox]), tick, env)
+    box: dict[str, list[Addressed]] = {}
+    for p, d in decisions:
+        if d.delivered:
+            box.setdefault(p.dst, []).append(Addressed(peer=p.src, msg=p.msg))
+    k = tick.step
+    inboxes = {dst: Inbox(step=k, sender=CHANNEL, phase="realtime", packets=tuple(items)) for dst, items in box.items()}
+    return Routed(_batch(k, "realtime", decisions), inboxes, {}, unroutable)
+
+
+def inbox_packets(inbox: Inbox, me: str) -> list[Packet]:
+    """An Inbox as the packets a role's step takes."""
+    return [Packet(a.peer, me, KIND_OF[type(a.msg)], a.msg) for a in inbox.packets]
+
+
+def _batch(k: int, phase: str, decisions: list[tuple[Packet, LinkDecision]]) -> LinkBatch:
+    return LinkBatch(step=k, sender=CHANNEL, phase=phase, decisions=tuple(d for _, d in decisions))
+
+
 def _robot_end(p: Packet) -> int:
     node = p.dst if p.src == BASE else p.src
     robot = node_robot(node)
@@ -82,13 +160,3 @@ def _decision(p: Packet, k: int, mean_db: float, snr_db: float, threshold_db: fl
         threshold_db=threshold_db,
         delivered=bool(delivered(snr_db, threshold_db)),
     )
-
-
-def process(packets: list[Packet], tick: Tick, env: Environment) -> tuple[list[tuple[Packet, LinkDecision]], int]:
-    """One phase of the proxy: fan out broadcasts, drop unroutable packets, decide the rest.
-
-    Returns the decisions (in packet order) and how many packets were unroutable (an unknown or dead endpoint).
-    """
-    expanded = expand(packets, tick)
-    ok = [p for p in expanded if routable(p, tick)]
-    return route(ok, tick, env), len(expanded) - len(ok)

@@ -7,7 +7,7 @@ import json
 from collections import Counter
 from pathlib import Path
 
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 
@@ -17,55 +17,36 @@ from tests.integration.swarm import LiveSwarm, commnav, summary_of
 PREFIX = "commnav/default/"
 # Every key some node subscribes to (and a few the scheme does not know).
 KEYS = [
-    "tick",
-    "estimate",
-    "tx/0/base/meas",
-    "tx/1/all/beacon",
-    "tx/2/base/info",
-    "tx/base/3/ctrl",
-    "rx/base/0/meas",
-    "rx/base/1/info",
-    "rx/2/base/ctrl",
-    "rx/3/0/beacon",
-    "done/0",
-    "done/base",
-    "done/channel",
-    "report/1",
-    "event/world",
-    "link/0/base",
-    "tx/9/base/meas",
-    "rx/base/7/meas",
-    "report/12",
-    "nonsense/key",
-]
+    "tick", "estimate", "tx/0", "tx/1", "tx/base", "rx/base", "rx/2", "rx/3", "report/1", "event/world", "links",
+    "tx/9", "rx/7", "report/12", "nonsense/key",
+]  # fmt: skip
 FAR = 10**9
 
 
 def valid_samples() -> list[m.Message]:
-    """One valid message of every type (as the wrong type for most keys, or with an impossible step or robot)."""
+    """Valid messages of every type: the wrong type for most keys, or with an impossible step, robot or sender."""
     p = (1.0, 2.0)
+    meas = m.Measurement(step=FAR, sender="0", robot=0, position_m=p, z_m=p)
+    ctrl = m.Control(step=FAR, sender="base", robot=3, u_m=p)
     return [
         m.Tick(step=FAR, sender="world", t_s=0.0, target_m=p, robots=(0,), positions_m=(p,)),
-        m.Measurement(step=FAR, sender="0", robot=0, position_m=p, z_m=p),
-        m.Measurement(step=1, sender="0", robot=7, position_m=p, z_m=p),
-        m.LocalEstimate(step=FAR, sender="2", robot=2, position_m=p, y=p, Y=((1.0, 0.0), (0.0, 1.0))),
-        m.Control(step=FAR, sender="base", robot=3, u_m=p),
-        m.Beacon(step=FAR, sender="1", robot=1, position_m=p, radius_m=2.0),
-        m.LinkDecision(
-            step=FAR,
-            sender="channel",
-            src="0",
-            dst="base",
-            kind="meas",
-            mean_snr_db=1.0,
-            snr_db=1.0,
-            threshold_db=10.0,
-            delivered=True,
+        meas,
+        m.Outbox(step=FAR, sender="0", phase="sense", packets=(m.Addressed(peer="base", msg=meas),)),
+        m.Outbox(step=2, sender="1", phase="sense", packets=(m.Addressed(peer="base", msg=meas),)),  # forged packet
+        m.Outbox(step=FAR, sender="base", phase="fuse", packets=(m.Addressed(peer="3", msg=ctrl),)),
+        m.Outbox(
+            step=1,
+            sender="0",
+            phase="sense",
+            packets=(m.Addressed(peer="base", msg=m.Measurement(step=1, sender="0", robot=7, position_m=p, z_m=p)),),
         ),
+        m.Inbox(step=FAR, sender="channel", phase="route_up", packets=(m.Addressed(peer="0", msg=meas),)),
+        m.Inbox(step=1, sender="0", phase="route_down"),  # an inbox not from the channel
+        m.LinkBatch(step=FAR, sender="channel", phase="route_up"),
         m.Estimate(step=FAR, sender="base", estimate_m=p, covariance_m2=((1.0, 0.0), (0.0, 1.0)), connected=(0,)),
         m.RobotReport(step=FAR, sender="1", robot=1, position_m=p, controlled=True, neighbours=()),
-        m.PhaseDone(step=FAR, sender="channel", phase="route_up", delivered={"base": 4}),
-        m.Measurement(step=3, sender="base", robot=0, position_m=p, z_m=p),  # forged sender
+        m.RobotReport(step=1, sender="2", robot=1, position_m=p, controlled=True, neighbours=()),  # forged robot
+        m.NodeEvent(step=0, sender="7", event="x", node="7"),
     ]
 
 
@@ -96,7 +77,15 @@ def reference(scenario: str, steps: int) -> str:
     return summary_of(commnav("sim", "--scenario", scenario, "--steps", str(steps), "--json"))["history_sha256"]
 
 
-@settings(max_examples=3, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture], derandomize=True)
+# Each example is a whole swarm of processes: few examples, and no shrinking (a failure prints its full input).
+@settings(
+    max_examples=3,
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
+    derandomize=True,
+    database=None,
+    phases=[Phase.explicit, Phase.generate],
+)
 @given(scenario=st.sampled_from(["fig3", "fig8"]), items=garbage)
 def test_garbage_on_every_key_changes_nothing(tmp_path_factory, scenario: str, items) -> None:
     tmp: Path = tmp_path_factory.mktemp("garbage")
@@ -126,5 +115,5 @@ def test_garbage_on_every_key_changes_nothing(tmp_path_factory, scenario: str, i
                     rejected.update(json.loads(event.detail)["rejected"])
     assert ticks == steps  # garbage never landed on a valid channel
     assert recorded_rejects == len(items)  # the recorder filed every item as rejected
-    subscribed = [k for k, _ in items if not k.startswith(("estimate", "link/", "nonsense/", "report/12"))]
+    subscribed = [k for k, _ in items if not k.startswith(("estimate", "links", "nonsense/", "tx/9", "rx/7"))]
     assert sum(rejected.values()) >= len(subscribed)  # and the nodes that listen counted them

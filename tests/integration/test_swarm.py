@@ -25,6 +25,18 @@ def topic_counts(path: Path) -> Counter[str]:
     return Counter({ch["topic"]: ch["messages"] for ch in info(path)["channels"]})
 
 
+def packet_kinds(path: Path) -> Counter[tuple[str, str]]:
+    """Packets by envelope direction (/tx, /rx) and message type, over a whole recording."""
+    out: Counter[tuple[str, str]] = Counter()
+    with open(path, "rb") as f:
+        for _schema, channel, msg in make_reader(f).iter_messages():
+            head = channel.topic.split("/")[1]
+            if head in ("tx", "rx"):
+                for packet in json.loads(msg.data)["packets"]:
+                    out[("/" + head, packet["msg"]["type"])] += 1
+    return out
+
+
 def events(path: Path) -> list[messages.NodeEvent]:
     out = []
     with open(path, "rb") as f:
@@ -57,23 +69,26 @@ def test_lockstep_processes_reproduce_the_simulator_fig8_with_drops(tmp_path: Pa
     result = summary_of(up)
     assert result["history_sha256"] == sim["history_sha256"]
     assert result["packets"]["delivered"] < result["packets"]["sent"]  # the channel really dropped packets
-    counts = topic_counts(tmp_path / "fig8.mcap")
-    assert sum(v for t, v in counts.items() if re.fullmatch(r"/tx/\d+/base/info", t)) == 200 * 4
-    assert sum(v for t, v in counts.items() if re.fullmatch(r"/tx/\d+/all/beacon", t)) == 200 * 4
+    kinds = packet_kinds(tmp_path / "fig8.mcap")
+    assert kinds[("/tx", "LocalEstimate")] == kinds[("/tx", "Beacon")] == 200 * 4
+    assert kinds[("/rx", "Beacon")] < 200 * 4 * 3  # some beacons were dropped on robot–robot links
 
 
 def test_the_recording_holds_every_message_with_a_schema(fig3_run) -> None:
     up, _, record = fig3_run
     counts = topic_counts(record)
+    kinds = packet_kinds(record)
     steps, n = up["steps"], up["robots"]
-    links = sum(v for t, v in counts.items() if t.startswith("/link/"))
     assert counts["/tick"] == steps and counts["/estimate"] == steps
-    assert sum(v for t, v in counts.items() if re.fullmatch(r"/tx/\d+/base/meas", t)) == steps * n
+    assert counts["/links"] == 2 * steps  # one decision batch per routing phase
+    assert kinds[("/tx", "Measurement")] == steps * n
     assert sum(v for t, v in counts.items() if re.fullmatch(r"/report/\d+", t)) == steps * n
-    delivered_up = sum(v for t, v in counts.items() if re.fullmatch(r"/rx/base/\d+/meas", t))
-    controls = sum(v for t, v in counts.items() if re.fullmatch(r"/tx/base/\d+/ctrl", t))
-    assert controls == delivered_up  # one control per measurement that reached the base
-    assert links == up["packets"]["sent"]
+    assert kinds[("/tx", "Control")] == kinds[("/rx", "Measurement")]  # a control per measurement that got through
+    decisions = 0
+    with open(record, "rb") as f:
+        for _schema, _channel, msg in make_reader(f).iter_messages(topics=["/links"]):
+            decisions += len(json.loads(msg.data)["decisions"])
+    assert decisions == up["packets"]["sent"] == kinds[("/tx", "Measurement")] + kinds[("/tx", "Control")]
     assert counts["/scene"] == steps + 1  # the static scene, then one per step
     with open(record, "rb") as f:
         reader = make_reader(f)
@@ -95,9 +110,7 @@ def test_recorder_drops_nothing(fig3_run) -> None:
     with open(record, "rb") as f:
         for schema, channel, msg in make_reader(f).iter_messages():
             if schema.name.startswith("commnav.") and channel.topic != "/_rejected":
-                # rx/… carries the original sender's bytes, but the channel proxy published it
-                publisher = "channel" if channel.topic.startswith("/rx/") else json.loads(msg.data)["sender"]
-                per_sender[publisher] += 1
+                per_sender[json.loads(msg.data)["sender"]] += 1
     stopped = {e.sender: json.loads(e.detail) for e in events(record) if e.event == "stopped"}
     assert set(stopped) >= {"world", "channel", "base", "0", "1", "2", "3"}
     for sender, report in stopped.items():
@@ -187,7 +200,7 @@ def test_an_independent_client_decodes_the_documented_keys(tmp_path: Path) -> No
     """A plain Zenoh client subscribes to the keys of the README's table and decodes them with the types named there."""
     table = re.findall(r"^\| `([^`]+)` \| (\w+) \|", README.read_text(), flags=re.M)
     documented = {key: getattr(messages, kind) for key, kind in table if hasattr(messages, kind)}
-    assert {"tick", "estimate", "link/<src>/<dst>", "report/<robot>"} <= documented.keys()
+    assert {"tick", "estimate", "links", "report/<robot>", "tx/<src>", "rx/<dst>"} <= documented.keys()
     import zenoh
 
     swarm = LiveSwarm(tmp_path, "--steps", "60")
@@ -218,4 +231,4 @@ def test_an_independent_client_decodes_the_documented_keys(tmp_path: Path) -> No
     finally:
         swarm.close()
     assert code == 0, stderr[-2000:]
-    assert seen["tick"] > 0 and seen["estimate"] > 0 and seen["link/<src>/<dst>"] > 0 and seen["report/<robot>"] > 0
+    assert all(seen[key] > 0 for key in ("tick", "estimate", "links", "report/<robot>", "tx/<src>", "rx/<dst>"))
