@@ -212,11 +212,16 @@ def node(
     join_timeout: Annotated[float, typer.Option("--join-timeout", help="World: wait for the swarm [s].")] = 60.0,
     require: Annotated[list[str] | None, typer.Option("--require", help="World: also wait for this node.")] = None,
     record: Annotated[Path | None, typer.Option("--record", help="Recorder: the MCAP file to write.")] = None,
+    disc_cache: Annotated[
+        Path | None,
+        typer.Option("--disc-cache", help="A safe disc saved for this scenario (commnav up passes it).", hidden=True),
+    ] = None,
 ) -> None:
     """Run one role of the swarm in the foreground (what `up`, docker compose and remote hosts run)."""
     from commnav_swarm.bus.zenoh_bus import ZenohOptions
     from commnav_swarm.nodes import base_node, channel_node, recorder_node, robot_node, world_node
     from commnav_swarm.nodes.common import NodeOptions
+    from commnav_swarm.nodes.runtime import Stopped
 
     roles = {
         "world": world_node.main,
@@ -241,9 +246,12 @@ def node(
         join_timeout_s=join_timeout,
         require=tuple(require or ()),
         record=record,
+        disc_cache=disc_cache,
     )
     try:
         code = robot_node.main(opts, robot_id) if role == "robot" else roles[role](opts)
+    except Stopped:  # asked to stop before the node was up (e.g. while waiting for the router)
+        code = 130
     except ScenarioError as exc:
         fail(str(exc))
     except RuntimeError as exc:

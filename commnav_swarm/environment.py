@@ -6,12 +6,16 @@ processes agree on the true channel, the believed map and the safe disc (q_0, r_
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 from dataclasses import dataclass
 from functools import cached_property
+from pathlib import Path
 
 import numpy as np
 
+from commnav_swarm import scenario as scenario_mod
 from commnav_swarm.model.channel import ChannelModel, ChannelParams
 from commnav_swarm.model.filter import InfoState
 from commnav_swarm.model.navigation import NavParams, NavWorld
@@ -33,13 +37,21 @@ class Environment:
     disc: SafeDisc
 
     @classmethod
-    def build(cls, s: Scenario) -> Environment:
-        """Derive the channel and the safe disc; raise ScenarioError if the robots or target are not safe."""
+    def build(cls, s: Scenario, disc: SafeDisc | None = None) -> Environment:
+        """Derive the channel and the safe disc; raise ScenarioError if the robots or target are not safe.
+
+        ``disc``: the disc :meth:`build` computed for this very scenario elsewhere (``commnav up`` hands it to its
+        nodes through :func:`save_disc` / :func:`load_disc`), which saves each process the distance transform.
+        """
         channel = ChannelModel(channel_params(s), s.seed)
         believed = channel.believed_map_db()
         threshold = s.channel.base_threshold_db
         safe = believed > threshold
         _require_safe_start(s, channel, believed, threshold)
+        if disc is not None:
+            env = cls(s, channel, disc)
+            env._require_trajectory_in_disc()
+            return env
         robots = np.array([r.position_m for r in s.robots])
         radii = np.array([r.radius_m for r in s.robots])
         # Prefer a disc that holds the whole sweet-spot ring around the target's start (the paper assumes the sweet
@@ -188,3 +200,20 @@ def _require_safe_start(s: Scenario, channel: ChannelModel, believed: np.ndarray
             )
     if not math.isfinite(float(np.max(believed))):
         raise ScenarioError("channel: the SNR map is not finite; check gamma0_db and path_loss_exponent")
+
+
+def scenario_digest(s: Scenario) -> str:
+    return hashlib.sha256(scenario_mod.to_json(s)).hexdigest()
+
+
+def save_disc(env: Environment, path: Path) -> None:
+    """Write the safe disc of ``env`` for nodes of the same scenario (see :meth:`Environment.build`)."""
+    path.write_text(json.dumps({"scenario_sha256": scenario_digest(env.scenario), "disc": env.disc.to_dict()}))
+
+
+def load_disc(s: Scenario, path: Path | None) -> SafeDisc | None:
+    """The disc saved for exactly this scenario, or None (no file, or written for another scenario)."""
+    if path is None or not path.is_file():
+        return None
+    data = json.loads(path.read_text())
+    return SafeDisc.from_dict(data["disc"]) if data.get("scenario_sha256") == scenario_digest(s) else None

@@ -12,7 +12,7 @@ from pathlib import Path
 import msgspec
 
 from commnav_swarm import scenario as scenario_mod
-from commnav_swarm.environment import DISC_CLEARANCE_M, Environment
+from commnav_swarm.environment import DISC_CLEARANCE_M, Environment, load_disc
 from commnav_swarm.scenario import RobotSpec, Scenario, ScenarioError
 
 
@@ -82,7 +82,9 @@ def prepare(
     steps: int | None = None,
     seed: int | None = None,
     robots: int | None = None,
+    disc_cache: Path | None = None,
 ) -> tuple[Scenario, Environment]:
-    """:func:`resolve`, then derive the environment (maps, safe disc)."""
+    """:func:`resolve`, then derive the environment (maps, safe disc — taken from ``disc_cache`` if that file was
+    written for this exact scenario)."""
     s = resolve(source, overrides, mode=mode, steps=steps, seed=seed, robots=robots)
-    return s, Environment.build(s)
+    return s, Environment.build(s, load_disc(s, disc_cache))

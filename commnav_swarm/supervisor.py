@@ -28,7 +28,7 @@ from typing import Any
 
 from commnav_swarm import scenario as scenario_mod
 from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions
-from commnav_swarm.environment import Environment
+from commnav_swarm.environment import Environment, save_disc
 from commnav_swarm.keys import BASE, CHANNEL, RECORDER, WORLD, Keys, robot_node
 from commnav_swarm.messages import Estimate, NodeEvent, RejectedMessage, Tick, decode
 from commnav_swarm.runs import resolve
@@ -140,6 +140,8 @@ class Supervisor:
             role,
             "--scenario",
             str(self.scenario_file),
+            "--disc-cache",
+            str(self.disc_file),
             "--swarm",
             o.swarm,
             "--connect",
@@ -233,6 +235,8 @@ class Supervisor:
         self.logs.mkdir(parents=True, exist_ok=True)
         self.scenario_file = self.logs / "scenario.json"
         self.scenario_file.write_bytes(scenario_mod.to_json(self.scn))
+        self.disc_file = self.logs / "safe_disc.json"
+        save_disc(self.env, self.disc_file)
         if self.opts.connect is not None:
             endpoint = self.opts.connect
         else:

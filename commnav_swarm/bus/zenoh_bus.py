@@ -23,6 +23,7 @@ import zenoh
 from commnav_swarm.messages import Message, encode
 
 DEFAULT_PORT = 7447
+CONNECT_ATTEMPT_MS = 1000
 
 
 @dataclass(frozen=True)
@@ -41,11 +42,11 @@ def build_config(opts: ZenohOptions) -> zenoh.Config:
     cfg.insert_json5("mode", json.dumps(opts.mode))
     if opts.connect:
         cfg.insert_json5("connect/endpoints", json.dumps(list(opts.connect)))
-        if opts.mode == "client":
-            cfg.insert_json5("connect/timeout_ms", "-1")  # wait for a router that is not up yet
     elif opts.mode == "client" and not opts.config_file:
         cfg.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{DEFAULT_PORT}"]))
-        cfg.insert_json5("connect/timeout_ms", "-1")
+    if opts.mode == "client":
+        # Give up after a second so the caller can retry (and notice a stop request) while the router is not up.
+        cfg.insert_json5("connect/timeout_ms", json.dumps(CONNECT_ATTEMPT_MS))
     if opts.listen:
         cfg.insert_json5("listen/endpoints", json.dumps(list(opts.listen)))
     cfg.insert_json5("scouting/multicast/enabled", "false")
@@ -55,8 +56,14 @@ def build_config(opts: ZenohOptions) -> zenoh.Config:
     return cfg
 
 
-def open_session(opts: ZenohOptions) -> zenoh.Session:
-    return zenoh.open(build_config(opts))
+def open_session(opts: ZenohOptions, keep_trying: Callable[[], bool] = lambda: False) -> zenoh.Session:
+    """Open a session; a client retries every second while the router is unreachable and ``keep_trying()``."""
+    while True:
+        try:
+            return zenoh.open(build_config(opts))
+        except zenoh.ZError:
+            if opts.mode != "client" or not keep_trying():
+                raise
 
 
 SampleHandler = Callable[[str, bytes, int | None], None]
@@ -82,8 +89,8 @@ class ZenohBus:
         self.published = 0
 
     @classmethod
-    def open(cls, opts: ZenohOptions) -> ZenohBus:
-        return cls(open_session(opts))
+    def open(cls, opts: ZenohOptions, keep_trying: Callable[[], bool] = lambda: False) -> ZenohBus:
+        return cls(open_session(opts, keep_trying))
 
     def publish(self, key: str, msg: Message) -> None:
         self.publish_bytes(key, encode(msg))

@@ -24,7 +24,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 
 from commnav_swarm.model.keyed_random import Purpose, field_generator, link_id, normals
 
@@ -172,6 +171,8 @@ class ChannelModel:
         d = np.sqrt((rel * rel).sum(axis=-1))
         snr = self.params.gamma0_db - self.path_loss_db(d) - los_attenuation_db(base, pts, self.params)
         if self.params.shadowing_sigma_db > 0.0:
+            from scipy import ndimage  # imported only when there is a field: it costs every process ~25 MB
+
             idx = self.grid.fractional_index(pts)
             snr += ndimage.map_coordinates(self.shadowing_db, idx, order=1, mode="nearest")
         return snr

@@ -16,7 +16,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 
 
 @dataclass(frozen=True, slots=True)
@@ -26,6 +25,18 @@ class SafeDisc:
     center_m: tuple[float, float]
     radius_m: float
     obstacles_inside: tuple[int, ...]
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "center_m": list(self.center_m),
+            "radius_m": self.radius_m,
+            "obstacles_inside": list(self.obstacles_inside),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> SafeDisc:
+        cx, cy = d["center_m"]
+        return cls((float(cx), float(cy)), float(d["radius_m"]), tuple(int(i) for i in d["obstacles_inside"]))
 
 
 class NoSafeDiscError(ValueError):
@@ -61,6 +72,8 @@ def safe_disc(
         in_obstacle |= d < r
     allowed = (safe_mask | in_obstacle) & (r_cell < workspace_radius_m)
     # Distance to the nearest disallowed cell centre, less one cell so that the disc edge never covers one.
+    from scipy import ndimage  # imported here: a node given a precomputed disc never pays its ~25 MB
+
     radius = ndimage.distance_transform_edt(allowed, sampling=resolution_m) - resolution_m
     radius = np.minimum(radius, workspace_radius_m - r_cell)
     # Obstacles that would straddle the disc edge shrink it to pass outside them; repeat until stable (shrinking

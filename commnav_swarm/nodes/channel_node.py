@@ -25,7 +25,7 @@ from commnav_swarm.runs import prepare
 class ChannelNode(NodeLoop):
     def __init__(self, opts: NodeOptions) -> None:
         self.opts = opts
-        self.scn, self.env = prepare(opts.scenario, list(opts.overrides))
+        self.scn, self.env = prepare(opts.scenario, list(opts.overrides), disc_cache=opts.disc_cache)
         self.rt = NodeRuntime("channel", CHANNEL, opts.keys, opts.zenoh, len(self.scn.robots))
         self.alive: set[str] = set()
         self.ticks: dict[int, Tick] = {}

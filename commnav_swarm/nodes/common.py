@@ -31,6 +31,7 @@ class NodeOptions:
     join_timeout_s: float = 60.0
     require: tuple[str, ...] = ()  # extra nodes the world waits for (e.g. "recorder")
     record: Path | None = None  # recorder output
+    disc_cache: Path | None = None  # the safe disc computed by the supervisor for this scenario
 
     @property
     def keys(self) -> Keys:

@@ -20,6 +20,8 @@ import time
 from collections import Counter
 from dataclasses import dataclass
 
+import zenoh
+
 from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions
 from commnav_swarm.keys import Keys
 from commnav_swarm.messages import Message, NodeEvent, RejectedMessage, decode
@@ -88,8 +90,24 @@ class NodeRuntime:
         signal.signal(signal.SIGTERM, handle)
 
     def open(self) -> ZenohBus:
+        """Connect, waiting for the router as long as it takes (start order does not matter); a stop request while
+        waiting raises Stopped."""
         self.log.info("connecting (%s)", ", ".join(self.opts.connect) or "default endpoint")
-        self.bus = ZenohBus.open(self.opts)
+        attempts = 0
+
+        def keep_trying() -> bool:
+            nonlocal attempts
+            attempts += 1
+            if attempts == 3:
+                self.log.info("no router yet; still trying")
+            return not self.stop.is_set()
+
+        try:
+            self.bus = ZenohBus.open(self.opts, keep_trying)
+        except zenoh.ZError:
+            if self.stop.is_set():
+                raise Stopped from None
+            raise
         return self.bus
 
     def rename(self, name: str) -> None:

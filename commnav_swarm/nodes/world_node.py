@@ -29,7 +29,7 @@ from commnav_swarm.runs import prepare
 class WorldNode(NodeLoop):
     def __init__(self, opts: NodeOptions) -> None:
         self.opts = opts
-        self.scn, self.env = prepare(opts.scenario, list(opts.overrides))
+        self.scn, self.env = prepare(opts.scenario, list(opts.overrides), disc_cache=opts.disc_cache)
         self.rt = NodeRuntime("world", WORLD, opts.keys, opts.zenoh, len(self.scn.robots))
         self.alive: set[str] = set()
         self.claimed: dict[str, int] = {}  # claim token → robot id

@@ -54,7 +54,8 @@ class LiveSwarm:
             stderr=subprocess.PIPE,
             text=True,
         )
-        self.client = ZenohBus.open(ZenohOptions(connect=(self.endpoint,)))
+        give_up = time.monotonic() + 60  # the supervisor opens its router after spawning the nodes
+        self.client = ZenohBus.open(ZenohOptions(connect=(self.endpoint,)), lambda: time.monotonic() < give_up)
         self.ticks: queue.SimpleQueue[int] = queue.SimpleQueue()
         self.last_step = -1
         self.client.subscribe("commnav/default/tick", lambda _k, data, _t: self._tick(data))
