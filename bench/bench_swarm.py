@@ -24,6 +24,7 @@ import numpy as np
 from mcap.reader import make_reader
 
 from commnav_swarm.messages import encode
+from commnav_swarm.recording.mcap_log import TYPES_BY_SCHEMA
 from commnav_swarm.roles import channel, robot, world
 from commnav_swarm.runs import prepare
 from commnav_swarm.supervisor import free_tcp_port
@@ -157,7 +158,7 @@ def swarm_run(robots: int, steps: int, tmp: Path) -> dict:
     ticks, per_sender, stopped = [], Counter(), {}
     with open(record, "rb") as f:
         for schema, ch, msg in make_reader(f).iter_messages(log_time_order=False):
-            if not schema.name.startswith("commnav.") or ch.topic == "/_rejected":
+            if schema.name not in TYPES_BY_SCHEMA:
                 continue
             data = json.loads(msg.data)
             per_sender["channel" if ch.topic.startswith("/rx/") else data["sender"]] += 1

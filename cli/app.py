@@ -62,6 +62,7 @@ def sim(
     steps: StepsOpt = None,
     seed: SeedOpt = None,
     set_: SetOpt = None,
+    record: Annotated[Path | None, typer.Option("--record", help="Also write the run to this MCAP file.")] = None,
     json_out: JsonOpt = False,
 ) -> None:
     """Run a scenario in one process (deterministic) and print its summary."""
@@ -73,7 +74,7 @@ def sim(
         scn, env = prepare(scenario, set_ or [], mode=mode, steps=steps, seed=seed)
     except ScenarioError as exc:
         fail(str(exc))
-    result = summary(simulator.run(scn, env))
+    result = summary(simulator.run(scn, env, record=record))
     if json_out:
         typer.echo(json.dumps(result))
     else:
@@ -276,6 +277,115 @@ def router(
     endpoints = listen or ([] if config else ["tcp/0.0.0.0:7447"])
     typer.echo(f"commnav router listening on {', '.join(endpoints) or 'the configured endpoints'}", err=True)
     run_router(endpoints, config, stop)
+
+
+@app.command()
+def report(
+    run: Annotated[Path, typer.Argument(help="An MCAP recording (commnav up, or commnav sim --record).")],
+    out: Annotated[Path, typer.Option("--out", help="Directory for the figures and summary.json.")] = Path("report"),
+) -> None:
+    """Figures (trajectories, SNR maps, connectivity, tracking) and summary.json of one recorded run."""
+    from commnav_swarm.analysis.report import FIGURES, write_report
+
+    if not run.is_file():
+        fail(f"{run}: no such file", code=1)
+    try:
+        write_report(run, out)
+    except Exception as exc:
+        fail(f"{run}: cannot report on this file ({type(exc).__name__}: {exc})", code=1)
+    typer.echo(f"wrote {', '.join(FIGURES)} and summary.json to {out}")
+
+
+@app.command()
+def sweep(
+    scenario: ScenarioOpt = "fig4",
+    vary: Annotated[
+        list[str] | None, typer.Option("--vary", help="key=v1,v2,… (repeatable; the product is swept).")
+    ] = None,
+    runs: Annotated[int, typer.Option("--runs", help="Runs (seeds) per combination.")] = 20,
+    jobs: Annotated[int | None, typer.Option("--jobs", help="Worker processes (default: all cores).")] = None,
+    out: Annotated[Path, typer.Option("--out", help="Output directory (re-use it to resume).")] = Path("sweep"),
+    steps: StepsOpt = None,
+    seed: Annotated[int, typer.Option("--seed", help="Base seed; run r uses a seed derived from it and r.")] = 0,
+    set_: SetOpt = None,
+    transport: Annotated[str, typer.Option("--transport", help="inprocess, or zenoh (full process stack).")] = (
+        "inprocess"
+    ),
+) -> None:
+    """Monte Carlo sweep over scenario values × runs → results.csv (tidy) and sweep.png (95 % CI)."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from commnav_swarm.analysis.sweep import TRANSPORTS, SweepSpec, parse_vary, run_sweep
+
+    if transport not in TRANSPORTS:
+        fail(f"--transport must be one of {', '.join(TRANSPORTS)}, not {transport!r}")
+    if runs < 1:
+        fail("--runs must be at least 1")
+    try:
+        spec = SweepSpec(scenario, parse_vary(vary or []), runs, seed, steps, tuple(set_ or ()), transport)
+    except ValueError as exc:
+        fail(str(exc))
+    console = Console(stderr=True)
+    with Progress(
+        TextColumn("[bold]sweep"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+        TextColumn("{task.fields[last]}"),
+        console=console,
+    ) as bar:
+        task = bar.add_task("sweep", total=None, last="")
+
+        def progress(done: int, total: int, point) -> None:
+            bar.update(task, completed=done, total=total, last=point.label if point else "")
+
+        outcome = run_sweep(spec, out, jobs, progress)
+    for failure in outcome.failures:
+        typer.echo(
+            f"commnav: run failed ({', '.join(f'{k}={v}' for k, v in failure.items() if k != 'error')}): "
+            f"{failure['error']}",
+            err=True,
+        )
+    typer.echo(
+        f"{outcome.computed} runs computed, {outcome.reused} reused, {len(outcome.failures)} failed; "
+        f"wrote {out / 'results.csv'}" + (f" and {out / 'sweep.png'}" if spec.vary else "")
+    )
+    raise typer.Exit(3 if outcome.failures else 0)
+
+
+@app.command()
+def paper(
+    out: Annotated[Path, typer.Option("--out", help="Output directory.")] = Path("paper"),
+    runs: Annotated[int, typer.Option("--runs", help="Runs per K value for Figs. 6 and 9.")] = 20,
+    steps: StepsOpt = None,
+    jobs: Annotated[int | None, typer.Option("--jobs", help="Worker processes (default: all cores).")] = None,
+) -> None:
+    """Regenerate the paper's Figs. 3–9 and a README comparing its claims with the measured numbers."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from commnav_swarm.analysis.paper import make_paper
+
+    if runs < 2:
+        fail("--runs must be at least 2 (the figures show 95 % confidence intervals)")
+    with Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        console=Console(stderr=True),
+    ) as bar:
+        tasks: dict[str, Any] = {}
+
+        def progress(stage: str, done: int, total: int, _point) -> None:
+            if stage not in tasks:
+                tasks[stage] = bar.add_task(stage, total=total)
+            bar.update(tasks[stage], completed=done, total=total)
+
+        make_paper(out, runs, steps, jobs, progress)
+    typer.echo(f"wrote fig3.png … fig9.png, fig6.csv, fig9.csv and README.md to {out}")
 
 
 log_app = typer.Typer(help="Inspect and repair MCAP recordings.", no_args_is_help=True)

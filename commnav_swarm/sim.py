@@ -7,23 +7,40 @@ what was published. Deterministic: same scenario and seed, same history.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from commnav_swarm.bus.memory import MemoryBus
 from commnav_swarm.environment import Environment
 from commnav_swarm.history import History, HistoryBuilder
 from commnav_swarm.keys import BASE, Keys, robot_node
-from commnav_swarm.messages import Inbox, Outbox
+from commnav_swarm.messages import Inbox, Outbox, encode
 from commnav_swarm.packet import outbox
 from commnav_swarm.roles import base, channel, robot, world
 from commnav_swarm.scenario import Scenario
 
 
-def run(scenario: Scenario, env: Environment | None = None) -> History:
-    """Run ``scenario`` for its ``steps`` and return the full history."""
+def run(scenario: Scenario, env: Environment | None = None, record: Path | None = None) -> History:
+    """Run ``scenario`` for its ``steps`` and return the full history; ``record`` also writes every message to an
+    MCAP file exactly as the Zenoh recorder would (same channels, schemas and scene)."""
     env = env or Environment.build(scenario)
     keys = Keys()
     bus = MemoryBus()
     builder = HistoryBuilder(env)
     bus.observe(keys.everything, builder.observe)
+    log = None
+    if record is not None:
+        from commnav_swarm.recording.mcap_log import McapLog
+
+        log = McapLog(record, keys, env, clock="inprocess")
+        bus.observe(keys.everything, lambda key, msg: log.write(key, encode(msg)))
+    try:
+        return _run(scenario, env, keys, bus, builder)
+    finally:
+        if log is not None:
+            log.close()
+
+
+def _run(scenario: Scenario, env: Environment, keys: Keys, bus: MemoryBus, builder: HistoryBuilder) -> History:
     bus.subscribe(keys.tx_all)
     n = len(scenario.robots)
     for node in (BASE, *(robot_node(j) for j in range(n))):

@@ -38,3 +38,13 @@ def test_importing_the_models_loads_no_io_library() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60)
     assert json.loads(out.stdout) == []
+
+
+def test_every_package_is_installed() -> None:
+    """pyproject lists packages explicitly (the CLI installs from ./cli as commnav_cli): none may be forgotten."""
+    import tomllib
+
+    root = MODEL_DIR.parents[1]
+    listed = set(tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {".".join(p.parent.relative_to(root).parts) for p in (root / "commnav_swarm").rglob("__init__.py")}
+    assert found <= listed, sorted(found - listed)

@@ -6,6 +6,7 @@ Layout of a file:
   encoding ``json`` with the bytes exactly as published, schema encoding ``jsonschema`` with the message type's
   schema (``commnav.Tick``, ...);
 * ``/scene``: ``foxglove.SceneUpdate`` (JSON) per step, built from the step's messages;
+* ``/metrics``: per-step figures for plots (estimation error and 2σ, connected fraction, sweet-spot error);
 * ``/_rejected``: what arrived on the swarm's keys but did not decode as that key's type — recorded for the audit
   trail, never on the channel it claimed;
 * metadata ``commnav``: scenario (JSON), seed, software version, swarm, clock.
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import base64
 import json
+import math
 import time
 from collections import Counter
 from pathlib import Path
@@ -50,6 +52,7 @@ from commnav_swarm.recording import foxglove_scene
 CHUNK_BYTES = 256 * 1024
 FLUSH_EVERY_S = 0.5
 SCENE_TOPIC = "/scene"
+METRICS_TOPIC = "/metrics"
 REJECTED_TOPIC = "/_rejected"
 METADATA_NAME = "commnav"
 STEP_WINDOW = 8
@@ -65,6 +68,26 @@ _REJECTED_SCHEMA = {
         "detail": {"type": "string"},
         "size": {"type": "integer"},
         "head_b64": {"type": "string"},
+    },
+}
+_NUMBER = {"type": "number"}
+_METRICS_SCHEMA = {
+    "title": "commnav.Metrics",
+    "description": "per-step figures derived from the recorded messages, for plotting",
+    "type": "object",
+    "properties": {
+        name: _NUMBER
+        for name in (
+            "step",
+            "t_s",
+            "robots_alive",
+            "mean_sweet_spot_error_m",
+            "max_sweet_spot_error_m",
+            "estimation_error_m",
+            "estimation_2sigma_m",
+            "connected_fraction",
+            "connected_fraction_so_far",
+        )
     },
 }
 TYPES_BY_SCHEMA = {SCHEMA_PREFIX + t.__name__: t for t in MESSAGE_TYPES}
@@ -99,6 +122,8 @@ class McapLog:
         )
         self._scene = self._channel(SCENE_TOPIC, foxglove_scene.SCHEMA_NAME, foxglove_scene.SCHEMA)
         self._rejected = self._channel(REJECTED_TOPIC, "commnav.Rejected", _REJECTED_SCHEMA)
+        self._metrics = self._channel(METRICS_TOPIC, "commnav.Metrics", _METRICS_SCHEMA)
+        self._connected = self._possible = 0
         self._write(self._scene, 0, 0, json.dumps(foxglove_scene.static_scene(env, 0)).encode())
         self._step_msgs: dict[int, dict[str, Any]] = {}
         self._last_tick = -1
@@ -192,6 +217,39 @@ class McapLog:
         scene = foxglove_scene.step_scene(self.env, ns, box["tick"], box["estimate"], box["reports"], box["links"])
         self._write(self._scene, ns, ns, json.dumps(scene).encode())
         self.counts[SCENE_TOPIC] += 1
+        self._write(self._metrics, ns, ns, json.dumps(self._step_metrics(box)).encode())
+        self.counts[METRICS_TOPIC] += 1
+
+    def _step_metrics(self, box: dict[str, Any]) -> dict[str, Any]:
+        """Plottable figures of one step (for Foxglove's Plot panel): estimation error and its 2σ, connectivity,
+        sweet-spot error."""
+        tick: Tick = box["tick"]
+        tx, ty = tick.target_m
+        r_s = self.env.scenario.sensing.sweet_spot_radius_m
+        sweet = [abs(math.hypot(x - tx, y - ty) - r_s) for x, y in tick.positions_m]
+        robots = max(len(tick.robots), 1)
+        out: dict[str, Any] = {
+            "step": tick.step,
+            "t_s": tick.t_s,
+            "robots_alive": len(tick.robots),
+            "mean_sweet_spot_error_m": sum(sweet) / len(sweet) if sweet else 0.0,
+            "max_sweet_spot_error_m": max(sweet, default=0.0),
+        }
+        est: Estimate | None = box["estimate"]
+        if est is not None:
+            (pxx, pxy), (_, pyy) = est.covariance_m2
+            largest = 0.5 * (pxx + pyy) + math.sqrt(0.25 * (pxx - pyy) ** 2 + pxy * pxy)
+            self._connected += len(est.connected)
+            self._possible += robots
+            out.update(
+                {
+                    "estimation_error_m": math.hypot(est.estimate_m[0] - tx, est.estimate_m[1] - ty),
+                    "estimation_2sigma_m": 2.0 * math.sqrt(max(largest, 0.0)),
+                    "connected_fraction": len(est.connected) / robots,
+                    "connected_fraction_so_far": self._connected / self._possible,
+                }
+            )
+        return out
 
     def maybe_flush(self) -> None:
         if time.monotonic() - self._last_flush >= FLUSH_EVERY_S:

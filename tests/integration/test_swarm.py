@@ -15,7 +15,7 @@ from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 
 from commnav_swarm import messages
-from commnav_swarm.recording.mcap_log import info
+from commnav_swarm.recording.mcap_log import TYPES_BY_SCHEMA, info
 from tests.integration.swarm import LiveSwarm, alive, commnav, summary_of, wait_until
 
 README = Path(__file__).resolve().parents[2] / "README.md"
@@ -108,8 +108,8 @@ def test_recorder_drops_nothing(fig3_run) -> None:
     _, _, record = fig3_run
     per_sender: Counter[str] = Counter()
     with open(record, "rb") as f:
-        for schema, channel, msg in make_reader(f).iter_messages():
-            if schema.name.startswith("commnav.") and channel.topic != "/_rejected":
+        for schema, _channel, msg in make_reader(f).iter_messages():
+            if schema.name in TYPES_BY_SCHEMA:
                 per_sender[json.loads(msg.data)["sender"]] += 1
     stopped = {e.sender: json.loads(e.detail) for e in events(record) if e.event == "stopped"}
     assert set(stopped) >= {"world", "channel", "base", "0", "1", "2", "3"}

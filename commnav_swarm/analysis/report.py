@@ -1,0 +1,252 @@
+"""Figures and a machine-readable summary of one run, from its MCAP recording or its in-process History.
+
+Both sources go through the same :class:`~commnav_swarm.history.History`, so a report of an MCAP file and of the
+in-process run it came from are identical.
+
+* ``trajectories.png`` — workspace, obstacles, base, safe disc, the target's path, each robot's path (hollow start,
+  filled end; dashed where it searched without a control) and the sweet-spot circle at the target's final position
+  (the style of Figs. 3, 4, 7, 8);
+* ``snr_map.png`` — the true SNR map to the base beside the map the base believed, unsafe regions in black (Fig. 5);
+* ``connectivity.png`` — per robot, uplink delivered/dropped over time and the running fraction connected;
+* ``tracking.png`` — target estimation error with its 2σ band, and each robot's distance to the sweet spot;
+* ``summary.json`` — the keys of ``commnav sim --json`` plus dropped packets per robot and link.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")  # files only: no display is needed or assumed
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.colors import ListedColormap
+from matplotlib.lines import Line2D
+from matplotlib.patches import Circle
+
+from commnav_swarm.history import BASE_CODE, History, summary
+
+FIGURES = ("trajectories.png", "snr_map.png", "connectivity.png", "tracking.png")
+DPI = 110
+
+
+def load(source: Path | History) -> History:
+    """A History from an MCAP file (a recording of `commnav up` or `commnav sim --record`), or as given."""
+    if isinstance(source, History):
+        return source
+    from commnav_swarm.recording.mcap_log import read_history
+
+    return read_history(Path(source))
+
+
+def dropped_by_link(h: History) -> dict[str, dict[str, int]]:
+    """Per robot, how many of the packets on each of its links were dropped (``"0->base"``, ``"base->0"``, …)."""
+    links = h.links
+    name = lambda code: "base" if code == BASE_CODE else str(int(code))  # noqa: E731
+    drops: dict[str, Counter[str]] = {str(j): Counter() for j in range(h.robots)}
+    for src, dst, ok in zip(links["src"], links["dst"], links["delivered"], strict=True):
+        if ok:
+            continue
+        link = f"{name(src)}->{name(dst)}"
+        for end in (src, dst):
+            if end != BASE_CODE:
+                drops[str(int(end))][link] += 1
+    return {robot: dict(sorted(c.items())) for robot, c in drops.items()}
+
+
+def run_summary(h: History) -> dict[str, Any]:
+    """``commnav sim --json``'s summary plus dropped packets per robot and link."""
+    out = summary(h)
+    out["dropped_packets"] = dropped_by_link(h)
+    return out
+
+
+def write_report(source: Path | History, out_dir: Path) -> dict[str, Any]:
+    """Write every figure and ``summary.json`` into ``out_dir``; return the summary."""
+    h = load(source)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    result = run_summary(h)
+    (out_dir / "summary.json").write_text(json.dumps(result, indent=2))
+    for name, draw in (
+        ("trajectories.png", plot_trajectories),
+        ("snr_map.png", plot_snr_maps),
+        ("connectivity.png", plot_connectivity),
+        ("tracking.png", plot_tracking),
+    ):
+        fig = draw(h)
+        fig.savefig(out_dir / name, dpi=DPI, bbox_inches="tight")
+        plt.close(fig)
+    return result
+
+
+# --- figures ---------------------------------------------------------------------------------------------------
+
+
+_PALETTE = ("tab:blue", "tab:orange", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:gray")
+
+
+def _robot_colors(n: int) -> list:
+    """Distinct robot colours (green and black are the target's)."""
+    if n <= len(_PALETTE):
+        return list(_PALETTE[:n])
+    cmap = plt.get_cmap("viridis")
+    return [cmap(j / max(n - 1, 1)) for j in range(n)]
+
+
+def _zoom(ax, h: History) -> None:
+    """Frame the action: the safe disc, every position and the target, with a margin, within the workspace."""
+    env = h.env
+    cx, cy = env.disc.center_m
+    r = env.disc.radius_m
+    pts = [h.positions_m.reshape(-1, 2), h.target_m, np.array([[cx - r, cy - r], [cx + r, cy + r]])]
+    allp = np.vstack([p[~np.isnan(p[:, 0])] for p in pts])
+    lo, hi = allp.min(axis=0) - 5.0, allp.max(axis=0) + 5.0
+    half = max(hi - lo) / 2
+    mid = (lo + hi) / 2
+    R = env.scenario.workspace.radius_m * 1.02
+    ax.set_xlim(max(-R, mid[0] - half), min(R, mid[0] + half))
+    ax.set_ylim(max(-R, mid[1] - half), min(R, mid[1] + half))
+
+
+def draw_world(ax, h: History, title: str | None = None) -> None:
+    """Workspace, obstacles, base and safe disc on ``ax`` (equal aspect, metres)."""
+    env, s = h.env, h.env.scenario
+    R = s.workspace.radius_m
+    ax.add_patch(Circle((0, 0), R, fill=False, color="black", lw=1.2))
+    for o in s.obstacles:
+        ax.add_patch(Circle(o.center_m, o.radius_m, color="0.55", zorder=2))
+    ax.add_patch(Circle(env.disc.center_m, env.disc.radius_m, fill=False, ls="--", color="tab:cyan", lw=1.2))
+    ax.plot(*s.base.position_m, marker="^", ms=11, color="black", ls="none", zorder=5)
+    ax.set_xlim(-R * 1.02, R * 1.02)
+    ax.set_ylim(-R * 1.02, R * 1.02)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    if title:
+        ax.set_title(title)
+
+
+def plot_trajectories(h: History, title: str | None = None) -> plt.Figure:
+    s = h.env.scenario
+    fig, ax = plt.subplots(figsize=(7.5, 7.5))
+    draw_world(ax, h, title or f"{s.name}: {s.mode}, seed {s.seed}, {h.steps} steps")
+    K = h.steps
+    colors = _robot_colors(h.robots)
+    target = h.target_m[~np.isnan(h.target_m[:, 0])]
+    if len(target):
+        ax.plot(target[:, 0], target[:, 1], color="tab:green", lw=2.5, label="target path", zorder=4)
+        ax.add_patch(Circle(target[-1], s.sensing.sweet_spot_radius_m, fill=False, ls=":", color="tab:green", lw=1.5))
+        ax.plot(*target[-1], marker="x", color="tab:green", ms=9, mew=2, ls="none", zorder=7)
+    for j in range(h.robots):
+        q = h.positions_m[:, j, :]
+        ok = ~np.isnan(q[:, 0])
+        if not ok.any():
+            continue
+        searching = np.zeros(K + 1, dtype=bool)
+        searching[1:] = ~h.controlled[:, j] & h.alive[:, j]  # the move into q[k+1] was a random-search step
+        for k in range(K):
+            if ok[k] and ok[k + 1]:
+                ax.plot(
+                    q[k : k + 2, 0],
+                    q[k : k + 2, 1],
+                    color=colors[j],
+                    lw=1.0 if searching[k + 1] else 1.8,
+                    ls=(0, (2, 2)) if searching[k + 1] else "-",
+                    alpha=0.6 if searching[k + 1] else 1.0,
+                )
+        first, last = np.flatnonzero(ok)[[0, -1]]
+        r = h.env.robot_radii_m[j]
+        ax.add_patch(Circle(q[first], r, fill=False, color=colors[j], lw=1.5, zorder=6))
+        ax.add_patch(Circle(q[last], r, color=colors[j], zorder=6))
+    handles = [
+        Line2D([], [], color="tab:green", lw=2, label="target path"),
+        Line2D([], [], color="tab:green", ls=":", label="sweet spot at the end"),
+        Line2D([], [], color="tab:cyan", ls="--", label="safe disc"),
+        Line2D([], [], marker="^", color="black", ls="none", label="base station"),
+        Line2D([], [], marker="o", mfc="none", color="0.3", ls="none", label="robot start"),
+        Line2D([], [], marker="o", color="0.3", ls="none", label="robot end"),
+        Line2D([], [], color="0.3", ls=(0, (2, 2)), label="random search (no control)"),
+    ] + [Line2D([], [], color=colors[j], lw=2, label=f"robot {j}") for j in range(min(h.robots, 8))]
+    _zoom(ax, h)
+    ax.legend(handles=handles, loc="upper left", fontsize=7, framealpha=0.9)
+    return fig
+
+
+def plot_snr_maps(h: History, title: str | None = None) -> plt.Figure:
+    env = h.env
+    ch = env.channel
+    threshold = env.scenario.channel.base_threshold_db
+    R = env.scenario.workspace.radius_m
+    grid = ch.grid.axis_m
+    extent = (grid[0] - ch.grid.resolution_m / 2, grid[-1] + ch.grid.resolution_m / 2) * 2
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5.8), constrained_layout=True)
+    maps = ((ch.true_map_db(), "true SNR map"), (ch.believed_map_db(), "map the base believes"))
+    vmin, vmax = threshold - 20, max(float(np.nanmax(m)) for m, _ in maps)
+    for ax, (snr, label) in zip(axes, maps, strict=True):
+        inside = np.hypot(*np.meshgrid(grid, grid)) <= R
+        shown = np.ma.masked_where(~inside, snr)
+        image = ax.imshow(shown, origin="lower", extent=extent, cmap="viridis", vmin=vmin, vmax=vmax)
+        unsafe = np.ma.masked_where(~(inside & (snr <= threshold)), np.ones_like(snr))
+        ax.imshow(unsafe, origin="lower", extent=extent, cmap=ListedColormap(["black"]), interpolation="nearest")
+        draw_world(ax, h, label)
+    cbar = fig.colorbar(image, ax=axes, shrink=0.85)
+    cbar.set_label("SNR to the base (dB)")
+    fig.suptitle(title or f"{env.scenario.name}: black = SNR ≤ γ_t = {threshold:g} dB (packets dropped)")
+    return fig
+
+
+def plot_connectivity(h: History, title: str | None = None) -> plt.Figure:
+    K, n = h.steps, h.robots
+    t = h.t_s
+    up = h.uplink_delivered()
+    fig, axes = plt.subplots(n, 1, figsize=(10, 1.1 + 0.9 * n), sharex=True, squeeze=False)
+    for j, ax in enumerate(axes[:, 0]):
+        alive = h.alive[:, j]
+        strip = np.where(alive, np.where(up[:, j], 1.0, 0.0), np.nan)[None, :]
+        ax.imshow(
+            strip,
+            aspect="auto",
+            cmap="RdYlGn",
+            vmin=0,
+            vmax=1,
+            interpolation="nearest",
+            extent=(t[0] if K else 0, t[-1] if K else 1, 0, 1),
+        )
+        running = np.cumsum(up[:, j]) / np.maximum(np.cumsum(alive), 1)
+        ax.plot(t, running, color="black", lw=1.5)
+        ax.set_ylim(0, 1.05)
+        ax.set_ylabel(f"robot {j}", rotation=0, ha="right", va="center")
+        ax.set_yticks([0, 1])
+    axes[-1, 0].set_xlabel("time (s)")
+    axes[0, 0].set_title(title or "uplink to the base: green delivered, red dropped; line = fraction connected so far")
+    return fig
+
+
+def plot_tracking(h: History, title: str | None = None) -> plt.Figure:
+    t = h.t_s
+    err = np.linalg.norm(h.estimate_m - h.target_m, axis=1)
+    P = h.covariance_m2
+    with np.errstate(invalid="ignore"):
+        largest = 0.5 * (P[:, 0, 0] + P[:, 1, 1]) + np.sqrt(0.25 * (P[:, 0, 0] - P[:, 1, 1]) ** 2 + P[:, 0, 1] ** 2)
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(10, 7), sharex=True, constrained_layout=True)
+    top.fill_between(t, 0, 2 * np.sqrt(largest), color="tab:blue", alpha=0.25, label="2σ (largest axis)")
+    top.plot(t, err, color="tab:blue", lw=1.3, label="‖x̂ − x‖")
+    top.set_yscale("log")
+    top.set_ylabel("target estimation error (m)")
+    top.legend(loc="upper right")
+    top.set_title(title or f"{h.env.scenario.name}: tracking")
+    r_s = h.env.scenario.sensing.sweet_spot_radius_m
+    colors = _robot_colors(h.robots)
+    for j in range(h.robots):
+        d = np.abs(np.linalg.norm(h.positions_m[:-1, j, :] - h.target_m, axis=1) - r_s)
+        bottom.plot(t, d, color=colors[j], lw=1.2, label=f"robot {j}")
+    bottom.axhline(0.05 * r_s, color="0.4", ls=":", lw=1, label="5 % of r_s")
+    bottom.set_yscale("log")
+    bottom.set_ylabel("| ‖q_j − x‖ − r_s | (m)")
+    bottom.set_xlabel("time (s)")
+    bottom.legend(loc="upper right", fontsize=7, ncol=2)
+    return fig

@@ -1,0 +1,305 @@
+"""Monte Carlo sweeps: the Cartesian product of varied scenario values × runs, in parallel, resumable.
+
+Each point is one run of a scenario with some ``--set`` overrides and a seed derived from the base seed and the run
+index (the same run index gets the same seed whatever the varied values: common random numbers make comparisons
+across values sharper). A finished point is saved as ``DIR/runs/<id>.json`` the moment it completes, so a sweep that
+is interrupted and started again with the same ``--out`` computes only what is missing. A point that fails is
+recorded with its parameters and the error; the rest of the sweep goes on.
+
+``DIR/results.csv`` is tidy — one row per run × robot — and ``DIR/sweep.png`` shows the mean connected fraction per
+robot against the first varied value, with 95 % confidence intervals (the form of Figs. 6 and 9).
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import os
+import subprocess
+import tempfile
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import asdict, dataclass, field
+from itertools import product
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+TRANSPORTS = ("inprocess", "zenoh")
+ROW_METRICS = ("connected_fraction", "final_sweet_spot_error_m", "rmse_m")
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """What to sweep: a scenario, the varied keys and their values, how many runs of each combination."""
+
+    scenario: str
+    vary: tuple[tuple[str, tuple[str, ...]], ...]
+    runs: int
+    base_seed: int = 0
+    steps: int | None = None
+    overrides: tuple[str, ...] = ()
+    transport: str = "inprocess"
+
+    @property
+    def keys(self) -> list[str]:
+        return [k for k, _ in self.vary]
+
+
+@dataclass(frozen=True)
+class Point:
+    """One run of a sweep."""
+
+    values: tuple[tuple[str, str], ...]  # (varied key, value as written)
+    run: int
+    seed: int
+    scenario: str
+    steps: int | None
+    overrides: tuple[str, ...]
+    transport: str
+
+    @property
+    def id(self) -> str:
+        return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:16]
+
+    @property
+    def label(self) -> str:
+        return ", ".join(f"{k}={v}" for k, v in self.values) + f", run {self.run} (seed {self.seed})"
+
+
+@dataclass
+class Outcome:
+    """What a sweep did: rows written, points computed now, points reused, failures."""
+
+    rows: list[dict[str, Any]]
+    computed: int
+    reused: int
+    failures: list[dict[str, Any]] = field(default_factory=list)
+
+
+def parse_vary(items: list[str]) -> tuple[tuple[str, tuple[str, ...]], ...]:
+    """``key=v1,v2,…`` items → ((key, (v1, v2, …)), …); raises ValueError naming the bad item."""
+    out = []
+    for item in items:
+        key, sep, values = item.partition("=")
+        vals = tuple(v.strip() for v in values.split(",") if v.strip())
+        if not sep or not key.strip() or not vals:
+            raise ValueError(f"--vary {item!r}: expected key=value1,value2,… e.g. channel.rician_k=0,2,16")
+        out.append((key.strip(), vals))
+    return tuple(out)
+
+
+def run_seed(base_seed: int, run: int) -> int:
+    """The seed of run ``run``: a hash of (base seed, run index), so runs are independent yet reproducible."""
+    digest = hashlib.blake2b(f"{base_seed}/{run}".encode(), digest_size=8).digest()
+    return int.from_bytes(digest, "little") >> 2  # < 2**62: a valid scenario seed
+
+
+def points(spec: SweepSpec) -> list[Point]:
+    """Every (combination of varied values) × run, in a stable order."""
+    combos = product(*[[(k, v) for v in values] for k, values in spec.vary]) if spec.vary else [()]
+    return [
+        Point(
+            tuple(combo), run, run_seed(spec.base_seed, run), spec.scenario, spec.steps, spec.overrides, spec.transport
+        )
+        for combo in combos
+        for run in range(spec.runs)
+    ]
+
+
+def run_point(point: Point) -> dict[str, Any]:
+    """Run one point (in this process, or through the whole Zenoh process stack) and return its summary."""
+    overrides = [*point.overrides, *(f"{k}={v}" for k, v in point.values), f"seed={point.seed}"]
+    if point.steps is not None:
+        overrides.append(f"steps={point.steps}")
+    if point.transport == "zenoh":
+        with tempfile.TemporaryDirectory() as tmp:
+            cmd = ["commnav", "up", "--scenario", point.scenario, "--record", str(Path(tmp) / "run.mcap"), "--json"]
+            for o in overrides:
+                cmd += ["--set", o]
+            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=3600)
+            if proc.returncode not in (0, 3) or not proc.stdout.strip():
+                raise RuntimeError(f"commnav up exited {proc.returncode}: {proc.stderr.strip()[-500:]}")
+            return json.loads(proc.stdout)
+    from commnav_swarm import sim
+    from commnav_swarm.history import summary
+    from commnav_swarm.runs import prepare
+
+    scn, env = prepare(point.scenario, overrides)
+    return summary(sim.run(scn, env))
+
+
+def _safe_run(point: Point) -> dict[str, Any]:
+    """Worker entry: a summary, or the error — a failing point must not take the sweep down."""
+    try:
+        return {"ok": True, "summary": run_point(point)}
+    except Exception as exc:
+        return {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
+
+
+def rows_of(point: Point, summary: dict[str, Any]) -> list[dict[str, Any]]:
+    """One tidy row per robot."""
+    values = dict(point.values)
+    base = {"scenario": summary["scenario"], "mode": summary["mode"]}
+    base.update({k: v for k, v in values.items() if k not in base})
+    base.update({"run": point.run, "seed": point.seed, "steps": summary["steps"], "transport": point.transport})
+    out = []
+    for j in range(summary["robots"]):
+        out.append(
+            {
+                **base,
+                "robot": j,
+                "connected_fraction": summary["connected_fraction"][j],
+                "final_sweet_spot_error_m": summary["final"]["sweet_spot_error_m"][j],
+                "rmse_m": summary["rmse_m"],
+            }
+        )
+    return out
+
+
+def run_sweep(
+    spec: SweepSpec,
+    out_dir: Path,
+    jobs: int | None = None,
+    on_progress: Callable[[int, int, Point | None], None] | None = None,
+) -> Outcome:
+    """Run every missing point (``jobs`` worker processes), then write results.csv, failures and sweep.png."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    done_dir = out_dir / "runs"
+    done_dir.mkdir(exist_ok=True)
+    todo_all = points(spec)
+    finished: dict[str, dict[str, Any]] = {}
+    for p in todo_all:
+        f = done_dir / f"{p.id}.json"
+        if f.is_file():
+            finished[p.id] = json.loads(f.read_text())
+    todo = [p for p in todo_all if p.id not in finished]
+    reused = len(todo_all) - len(todo)
+    progress = on_progress or (lambda *_: None)
+    progress(reused, len(todo_all), None)
+    failures: list[dict[str, Any]] = []
+    jobs = max(1, jobs or os.cpu_count() or 1)
+
+    def keep(p: Point, result: dict[str, Any]) -> None:
+        if result["ok"]:
+            record = {"point": asdict(p), "summary": result["summary"]}
+            tmp = done_dir / f".{p.id}.tmp"
+            tmp.write_text(json.dumps(record))
+            tmp.replace(done_dir / f"{p.id}.json")  # atomic: an interrupted write leaves no half file
+            finished[p.id] = record
+        else:
+            failures.append({**dict(p.values), "run": p.run, "seed": p.seed, "error": result["error"]})
+
+    completed = reused
+    if jobs == 1 or len(todo) <= 1:
+        for p in todo:
+            keep(p, _safe_run(p))
+            completed += 1
+            progress(completed, len(todo_all), p)
+    else:
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
+            pending: dict[Future, Point] = {pool.submit(_safe_run, p): p for p in todo}
+            while pending:
+                ready, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in ready:
+                    p = pending.pop(fut)
+                    keep(p, fut.result())
+                    completed += 1
+                    progress(completed, len(todo_all), p)
+
+    rows = [r for p in todo_all if p.id in finished for r in rows_of(p, finished[p.id]["summary"])]
+    write_csv(out_dir / "results.csv", rows, spec.keys)
+    write_failures(out_dir / "failures.csv", failures)
+    if rows and spec.vary:
+        plot_sweep(rows, spec.keys, out_dir / "sweep.png", title=f"{spec.scenario}: {spec.runs} runs per value")
+    return Outcome(rows, len(todo) - len(failures), reused, failures)
+
+
+def columns(varied: list[str]) -> list[str]:
+    cols = ["scenario", "mode"] + [k for k in varied if k not in ("scenario", "mode")]
+    return [*cols, "run", "seed", "steps", "transport", "robot", *ROW_METRICS]
+
+
+def write_csv(path: Path, rows: list[dict[str, Any]], varied: list[str]) -> None:
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=columns(varied))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def write_failures(path: Path, failures: list[dict[str, Any]]) -> None:
+    if not failures:
+        path.unlink(missing_ok=True)
+        return
+    names = list(dict.fromkeys(k for f in failures for k in f))
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=names)
+        writer.writeheader()
+        writer.writerows(failures)
+
+
+def mean_ci95(values: list[float]) -> tuple[float, float]:
+    """Mean and the half-width of its 95 % confidence interval (Student t)."""
+    import numpy as np
+    from scipy import stats
+
+    a = np.asarray(values, dtype=float)
+    if a.size < 2:
+        return float(a.mean()), 0.0
+    return float(a.mean()), float(stats.t.ppf(0.975, a.size - 1) * a.std(ddof=1) / np.sqrt(a.size))
+
+
+def ci_bars(stats: list[tuple[float, float]]) -> list[list[float]]:
+    """Asymmetric error bars in % for (mean, 95 % half-width) of fractions, clipped to [0, 100] %."""
+    return [[100 * min(h, m) for m, h in stats], [100 * min(h, 1 - m) for m, h in stats]]
+
+
+def _number(text: Any) -> float | str:
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        return str(text)
+
+
+def plot_sweep(rows: list[dict[str, Any]], varied: list[str], path: Path, title: str = "") -> None:
+    """Mean connected fraction per robot against the first varied value (95 % CI); one panel per combination of
+    the other varied values."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    x_key, others = varied[0], varied[1:]
+    panels = sorted({tuple(str(r[k]) for k in others) for r in rows})
+    fig, axes = plt.subplots(1, len(panels), figsize=(6.5 * len(panels), 4.8), squeeze=False, sharey=True)
+    for ax, panel in zip(axes[0], panels, strict=True):
+        sel = [r for r in rows if tuple(str(r[k]) for k in others) == panel]
+        xs = sorted({r[x_key] for r in sel}, key=_number)
+        robots = sorted({int(r["robot"]) for r in sel})
+        numeric = all(isinstance(_number(x), float) for x in xs)
+        for j in robots:
+            stats_ = [
+                mean_ci95([float(r["connected_fraction"]) for r in sel if r[x_key] == x and int(r["robot"]) == j])
+                for x in xs
+            ]
+            pos = [float(x) for x in xs] if numeric else list(range(len(xs)))
+            ax.errorbar(
+                pos,
+                [100 * m for m, _ in stats_],
+                yerr=ci_bars(stats_),
+                marker="o",
+                capsize=3,
+                label=f"robot {j}",
+            )
+        if not numeric:
+            ax.set_xticks(range(len(xs)), xs)
+        ax.set_xlabel(x_key)
+        ax.set_title(", ".join(f"{k}={v}" for k, v in zip(others, panel, strict=True)) or title)
+        ax.grid(alpha=0.3)
+    axes[0, 0].set_ylabel("time connected to the base (%)")
+    axes[0, -1].legend(loc="lower right", fontsize=8)
+    if title and others:
+        fig.suptitle(title)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
