@@ -341,7 +341,12 @@ def sweep(
         def progress(done: int, total: int, point) -> None:
             bar.update(task, completed=done, total=total, last=point.label if point else "")
 
-        outcome = run_sweep(spec, out, jobs, progress)
+        try:
+            outcome = run_sweep(spec, out, jobs, progress)
+        except KeyboardInterrupt:
+            saved = len(list((out / "runs").glob("*.json")))
+            typer.echo(f"commnav: interrupted; {saved} finished runs are saved in {out}: run again to resume", err=True)
+            raise typer.Exit(130) from None
     for failure in outcome.failures:
         typer.echo(
             f"commnav: run failed ({', '.join(f'{k}={v}' for k, v in failure.items() if k != 'error')}): "

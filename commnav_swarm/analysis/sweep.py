@@ -198,7 +198,8 @@ def run_sweep(
             completed += 1
             progress(completed, len(todo_all), p)
     else:
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
+        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"))
+        try:
             pending: dict[Future, Point] = {pool.submit(_safe_run, p): p for p in todo}
             while pending:
                 ready, _ = wait(pending, return_when=FIRST_COMPLETED)
@@ -207,6 +208,10 @@ def run_sweep(
                     keep(p, fut.result())
                     completed += 1
                     progress(completed, len(todo_all), p)
+        finally:
+            # On an interrupt, drop what has not started: every finished run is already saved, and a rerun with
+            # the same --out resumes from there.
+            pool.shutdown(wait=False, cancel_futures=True)
 
     rows = [r for p in todo_all if p.id in finished for r in rows_of(p, finished[p.id]["summary"])]
     write_csv(out_dir / "results.csv", rows, spec.keys)

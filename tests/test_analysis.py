@@ -1,0 +1,148 @@
+"""Reports, sweeps and the paper's figures: files a researcher can use, deterministic, resumable, honest."""
+
+from __future__ import annotations
+
+import csv
+import json
+import re
+import signal
+import struct
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from commnav_swarm import sim
+from commnav_swarm.analysis.report import FIGURES, write_report
+from tests.conftest import prepared
+from tests.integration.swarm import wait_until
+
+SIM_KEYS = {
+    "scenario",
+    "mode",
+    "seed",
+    "steps",
+    "robots",
+    "sweet_spot_radius_m",
+    "final",
+    "connected_fraction",
+    "min_clearance_m",
+    "rmse_m",
+    "history_sha256",
+}
+CSV_COLUMNS = ["scenario", "mode", "run", "seed", "robot", "connected_fraction", "final_sweet_spot_error_m", "rmse_m"]
+
+
+def png_size(path: Path) -> tuple[int, int]:
+    """(width, height) of a PNG file; fails the test if the file is not a PNG."""
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR", f"{path.name} is not a PNG"
+    return struct.unpack(">II", data[16:24])
+
+
+def commnav(*args: str, timeout_s: float = 600) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(["commnav", *args], capture_output=True, text=True, timeout=timeout_s)
+
+
+def read_csv(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_report_of_a_recording_and_of_the_in_process_history_agree(tmp_path: Path) -> None:
+    scn, env = prepared("fig4", "steps=120")
+    history = sim.run(scn, env, record=tmp_path / "run.mcap")
+    from_history = write_report(history, tmp_path / "from_history")
+    proc = commnav("report", str(tmp_path / "run.mcap"), "--out", str(tmp_path / "from_mcap"))
+    assert proc.returncode == 0, proc.stderr
+    from_mcap = json.loads((tmp_path / "from_mcap" / "summary.json").read_text())
+    assert from_mcap == json.loads(json.dumps(from_history))
+    assert from_mcap.keys() >= SIM_KEYS
+    drops = from_mcap["dropped_packets"]
+    assert set(drops) == {str(j) for j in range(4)}
+    dropped_uplinks = sum(n for robot in drops.values() for link, n in robot.items() if link.endswith("->base"))
+    assert dropped_uplinks == sum(round((1 - c) * 120) for c in from_mcap["connected_fraction"])
+    for name in FIGURES:
+        width, height = png_size(tmp_path / "from_mcap" / name)
+        assert width >= 600 and height >= 300, (name, width, height)
+
+
+def test_report_refuses_a_file_that_is_not_a_recording(tmp_path: Path) -> None:
+    bogus = tmp_path / "bogus.mcap"
+    bogus.write_bytes(b"not an mcap file at all")
+    proc = commnav("report", str(bogus), "--out", str(tmp_path / "out"))
+    assert proc.returncode == 1 and "cannot report" in proc.stderr and "Traceback" not in proc.stderr
+
+
+SWEEP = ["sweep", "--scenario", "fig4", "--vary", "channel.rician_k=0,16", "--runs", "3", "--steps", "60"]
+
+
+def test_sweep_is_deterministic_tidy_and_reports_failing_runs(tmp_path: Path) -> None:
+    a = commnav(*SWEEP, "--vary", "robots[0].radius_m=2,-1", "--jobs", "2", "--out", str(tmp_path / "a"))
+    b = commnav(*SWEEP, "--vary", "robots[0].radius_m=2,-1", "--jobs", "1", "--out", str(tmp_path / "b"))
+    assert a.returncode == 3 and b.returncode == 3  # finished, with failed runs reported
+    assert "robots[0].radius_m=-1" in a.stderr and "expected float > 0.0" in a.stderr
+    rows = read_csv(tmp_path / "a" / "results.csv")
+    assert rows == read_csv(tmp_path / "b" / "results.csv")  # same seeds, same results, whatever the parallelism
+    assert set(CSV_COLUMNS) | {"channel.rician_k", "robots[0].radius_m"} <= rows[0].keys()
+    assert len(rows) == 2 * 3 * 4  # K values × runs × robots (the radius −1 runs failed)
+    failures = read_csv(tmp_path / "a" / "failures.csv")
+    assert len(failures) == 2 * 3 and {f["robots[0].radius_m"] for f in failures} == {"-1"}
+    assert all("radius_m" in f["error"] for f in failures)
+    assert {r["seed"] for r in rows if r["run"] == "1"} == {rows[4]["seed"]}  # one seed per run index
+    png_size(tmp_path / "a" / "sweep.png")
+
+
+def test_interrupted_sweep_resumes_with_only_the_missing_runs(tmp_path: Path) -> None:
+    out = tmp_path / "s"
+    sweep = [
+        "sweep",
+        "--scenario",
+        "fig3",
+        "--vary",
+        "navigation.gain=0.1,0.2,0.3",
+        "--runs",
+        "4",
+        "--steps",
+        "150",
+        "--jobs",
+        "1",
+        "--out",
+        str(out),
+    ]
+    proc = subprocess.Popen(["commnav", *sweep], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    wait_until(lambda: len(list((out / "runs").glob("*.json"))) >= 3, 120, "three finished runs")
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "run again to resume" in err
+    saved = len(list((out / "runs").glob("*.json")))
+    assert 3 <= saved < 12
+    again = commnav(*sweep)
+    assert again.returncode == 0, again.stderr
+    computed, reused = map(int, re.search(r"(\d+) runs computed, (\d+) reused", again.stdout).groups())
+    assert (computed, reused) == (12 - saved, saved)
+    assert commnav(*sweep[:-1], str(tmp_path / "fresh")).returncode == 0  # the same sweep, never interrupted
+    assert read_csv(out / "results.csv") == read_csv(tmp_path / "fresh" / "results.csv")
+
+
+@pytest.mark.slow
+def test_paper_figures_and_connectivity_rising_with_k(tmp_path: Path) -> None:
+    t0 = time.monotonic()
+    proc = commnav("paper", "--out", str(tmp_path), "--runs", "4", "--steps", "150")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    for n in range(3, 10):
+        width, height = png_size(tmp_path / f"fig{n}.png")
+        assert width >= 500 and height >= 300
+    readme = (tmp_path / "README.md").read_text()
+    assert all(f"| Fig. {n} |" in readme for n in range(3, 10))
+    for fig in ("fig6", "fig9"):
+        rows = read_csv(tmp_path / f"{fig}.csv")
+        by_k: dict[str, list[float]] = {}
+        for r in rows:
+            by_k.setdefault(r["channel.rician_k"], []).append(float(r["connected_fraction"]))
+        mean = {k: sum(v) / len(v) for k, v in by_k.items()}
+        assert set(mean) == {"0", "1", "2", "4", "8", "16"}
+        low, high = (mean["0"] + mean["1"]) / 2, (mean["8"] + mean["16"]) / 2
+        assert high > low, (fig, mean)  # connectivity rises with K (Figs. 6 and 9)
+    assert time.monotonic() - t0 < 300
