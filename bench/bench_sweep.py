@@ -24,8 +24,12 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 2)
     args = parser.parse_args()
-    spec = SweepSpec("fig4", (("channel.rician_k", K_VALUES), ("mode", ("centralized", "decentralized"))),
-                     args.runs, steps=args.steps)
+    spec = SweepSpec(
+        "fig4",
+        (("channel.rician_k", K_VALUES), ("mode", ("centralized", "decentralized"))),
+        args.runs,
+        steps=args.steps,
+    )
     total = len(K_VALUES) * 2 * args.runs
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()

@@ -198,21 +198,29 @@ def _progress_printer(_json_out: bool) -> _Progress:
     return _PROGRESS
 
 
+def _env(name: str, help_text: str, *flags: str, **kw: Any) -> Any:
+    """A `commnav node` option that can also come from the environment variable COMMNAV_<NAME> (compose)."""
+    return typer.Option(*flags, envvar=f"COMMNAV_{name}", help=help_text, **kw)
+
+
 @app.command()
 def node(
-    role: Annotated[str, typer.Argument(help="world, channel, base, robot or recorder")],
-    robot_id: Annotated[int | None, typer.Option("--id", help="Robot id (default: claim a free one).")] = None,
-    scenario: ScenarioOpt = "fig3",
-    set_: SetOpt = None,
-    connect: ConnectOpt = None,
-    zenoh_config: ZenohConfigOpt = None,
-    swarm: SwarmOpt = "default",
-    clock: ClockOpt = "lockstep",
-    rate: RateOpt = None,
-    phase_timeout: PhaseTimeoutOpt = 10.0,
-    join_timeout: Annotated[float, typer.Option("--join-timeout", help="World: wait for the swarm [s].")] = 60.0,
-    require: Annotated[list[str] | None, typer.Option("--require", help="World: also wait for this node.")] = None,
-    record: Annotated[Path | None, typer.Option("--record", help="Recorder: the MCAP file to write.")] = None,
+    role: Annotated[str, typer.Argument(help="world, channel, base, robot or recorder", envvar="COMMNAV_ROLE")],
+    robot_id: Annotated[int | None, _env("ID", "Robot id (default: claim a free one).", "--id")] = None,
+    scenario: Annotated[str, _env("SCENARIO", "Preset or TOML/JSON path.", "--scenario", "-s")] = "fig3",
+    set_: Annotated[list[str] | None, _env("SET", "Override a field: dotted.path=value (repeatable).", "--set")] = None,
+    robots: Annotated[int | None, _env("ROBOTS", "Number of robots (every node must agree).", "--robots")] = None,
+    connect: Annotated[str | None, _env("CONNECT", "Zenoh router endpoint, e.g. tcp/router:7447.", "--connect")] = None,
+    zenoh_config: Annotated[Path | None, _env("ZENOH_CONFIG", "Zenoh JSON5 config (TLS …).", "--zenoh-config")] = None,
+    swarm: Annotated[str, _env("SWARM", "Swarm name (keys under commnav/<swarm>/).", "--swarm")] = "default",
+    clock: Annotated[str, _env("CLOCK", "lockstep or realtime.", "--clock")] = "lockstep",
+    rate: Annotated[float | None, _env("RATE", "Real-time clock rate [Hz].", "--rate")] = None,
+    phase_timeout: Annotated[
+        float, _env("PHASE_TIMEOUT", "Lockstep: longest wait for a phase [s].", "--phase-timeout")
+    ] = 10.0,
+    join_timeout: Annotated[float, _env("JOIN_TIMEOUT", "World: wait for the swarm [s].", "--join-timeout")] = 60.0,
+    require: Annotated[list[str] | None, _env("REQUIRE", "World: also wait for this node.", "--require")] = None,
+    record: Annotated[Path | None, _env("RECORD", "Recorder: the MCAP file to write.", "--record")] = None,
     disc_cache: Annotated[
         Path | None,
         typer.Option("--disc-cache", help="A safe disc saved for this scenario (commnav up passes it).", hidden=True),
@@ -248,6 +256,7 @@ def node(
         require=tuple(require or ()),
         record=record,
         disc_cache=disc_cache,
+        robots=robots,
     )
     try:
         code = robot_node.main(opts, robot_id) if role == "robot" else roles[role](opts)
@@ -391,6 +400,19 @@ def paper(
 
         make_paper(out, runs, steps, jobs, progress)
     typer.echo(f"wrote fig3.png … fig9.png, fig6.csv, fig9.csv and README.md to {out}")
+
+
+@app.command()
+def health(
+    file: Annotated[Path | None, typer.Option("--file", envvar="COMMNAV_HEALTH_FILE", help="Heartbeat file.")] = None,
+    max_age: Annotated[float, typer.Option("--max-age", help="Healthy if refreshed within this many seconds.")] = 5.0,
+) -> None:
+    """Exit 0 if the node or router of this container is connected (its heartbeat file is fresh), else 1."""
+    from commnav_swarm.health import healthy
+
+    if file is None:
+        fail("no heartbeat file: set COMMNAV_HEALTH_FILE or pass --file", code=1)
+    raise typer.Exit(0 if healthy(file, max_age) else 1)
 
 
 log_app = typer.Typer(help="Inspect and repair MCAP recordings.", no_args_is_help=True)

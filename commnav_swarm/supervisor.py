@@ -29,6 +29,7 @@ from typing import Any
 from commnav_swarm import scenario as scenario_mod
 from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions
 from commnav_swarm.environment import Environment, save_disc
+from commnav_swarm.health import Heartbeat
 from commnav_swarm.keys import BASE, CHANNEL, RECORDER, WORLD, Keys, robot_node
 from commnav_swarm.messages import Estimate, NodeEvent, RejectedMessage, Tick, decode
 from commnav_swarm.runs import resolve
@@ -348,8 +349,10 @@ class Progress:
 def run_router(listen: list[str], config: Path | None, stop: threading.Event) -> None:
     """``commnav router``: a Zenoh router until ``stop`` is set."""
     bus = ZenohBus.open(ZenohOptions(listen=tuple(listen), mode="router", config_file=config))
+    heartbeat = Heartbeat()
     try:
         while not stop.wait(0.2):
-            pass
+            heartbeat.beat()
     finally:
         bus.close()
+        heartbeat.stop()

@@ -24,7 +24,9 @@ from commnav_swarm.runs import prepare
 class BaseNode(NodeLoop):
     def __init__(self, opts: NodeOptions) -> None:
         self.opts = opts
-        self.scn, self.env = prepare(opts.scenario, list(opts.overrides), disc_cache=opts.disc_cache)
+        self.scn, self.env = prepare(
+            opts.scenario, list(opts.overrides), robots=opts.robots, disc_cache=opts.disc_cache
+        )
         self.rt = NodeRuntime("base", BASE, opts.keys, opts.zenoh, len(self.scn.robots))
         self.ticks: dict[int, Tick] = {}
         self.inboxes: dict[int, list[Packet]] = {}

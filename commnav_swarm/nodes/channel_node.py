@@ -25,7 +25,9 @@ from commnav_swarm.runs import prepare
 class ChannelNode(NodeLoop):
     def __init__(self, opts: NodeOptions) -> None:
         self.opts = opts
-        self.scn, self.env = prepare(opts.scenario, list(opts.overrides), disc_cache=opts.disc_cache)
+        self.scn, self.env = prepare(
+            opts.scenario, list(opts.overrides), robots=opts.robots, disc_cache=opts.disc_cache
+        )
         self.rt = NodeRuntime("channel", CHANNEL, opts.keys, opts.zenoh, len(self.scn.robots))
         self.alive: set[str] = set()
         self.ticks: dict[int, Tick] = {}

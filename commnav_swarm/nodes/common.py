@@ -32,6 +32,7 @@ class NodeOptions:
     require: tuple[str, ...] = ()  # extra nodes the world waits for (e.g. "recorder")
     record: Path | None = None  # recorder output
     disc_cache: Path | None = None  # the safe disc computed by the supervisor for this scenario
+    robots: int | None = None  # resize the scenario's robot list (every node of a swarm must agree)
 
     @property
     def keys(self) -> Keys:

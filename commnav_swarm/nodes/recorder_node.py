@@ -29,7 +29,9 @@ class RecorderNode:
         if opts.record is None:
             raise ValueError("the recorder needs an output file (--record PATH.mcap)")
         self.opts = opts
-        self.scn, self.env = prepare(opts.scenario, list(opts.overrides), disc_cache=opts.disc_cache)
+        self.scn, self.env = prepare(
+            opts.scenario, list(opts.overrides), robots=opts.robots, disc_cache=opts.disc_cache
+        )
         self.rt = NodeRuntime("recorder", RECORDER, opts.keys, opts.zenoh, len(self.scn.robots))
         self.samples: queue.SimpleQueue[tuple[str, bytes, int | None] | tuple[str, bool]] = queue.SimpleQueue()
         self.seen_alive: set[str] = set()

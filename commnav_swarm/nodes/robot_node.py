@@ -25,7 +25,9 @@ from commnav_swarm.runs import prepare
 class RobotNode(NodeLoop):
     def __init__(self, opts: NodeOptions, robot_id: int | None) -> None:
         self.opts = opts
-        self.scn, self.env = prepare(opts.scenario, list(opts.overrides), disc_cache=opts.disc_cache)
+        self.scn, self.env = prepare(
+            opts.scenario, list(opts.overrides), robots=opts.robots, disc_cache=opts.disc_cache
+        )
         self.robot_id = robot_id
         name = "unclaimed" if robot_id is None else robot_node(robot_id)
         self.rt = NodeRuntime("robot", name, opts.keys, opts.zenoh, len(self.scn.robots))

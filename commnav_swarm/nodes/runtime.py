@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import zenoh
 
 from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions
+from commnav_swarm.health import Heartbeat
 from commnav_swarm.keys import Keys
 from commnav_swarm.messages import Message, NodeEvent, RejectedMessage, decode
 
@@ -76,6 +77,7 @@ class NodeRuntime:
         self.rejects: Counter[str] = Counter()
         self._reject_lock = threading.Lock()
         self.bus: ZenohBus | None = None
+        self.heartbeat = Heartbeat()
 
     # --- lifecycle ---------------------------------------------------------------------------------------------
 
@@ -108,6 +110,7 @@ class NodeRuntime:
             if self.stop.is_set():
                 raise Stopped from None
             raise
+        self.heartbeat.beat()
         return self.bus
 
     def rename(self, name: str) -> None:
@@ -132,6 +135,7 @@ class NodeRuntime:
         finally:
             self.bus.close()
             self.bus = None
+            self.heartbeat.stop()
         self.log.info("stopped: %s", report)
 
     # --- inputs ------------------------------------------------------------------------------------------------
@@ -180,6 +184,7 @@ class NodeRuntime:
         """The next inbox item, or None after ``timeout_s``; raises Stopped once the node is asked to stop."""
         deadline = time.monotonic() + timeout_s
         while True:
+            self.heartbeat.beat()
             if self.stop.is_set():
                 raise Stopped
             remaining = deadline - time.monotonic()
