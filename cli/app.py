@@ -113,6 +113,12 @@ def up(
     zenoh_config: ZenohConfigOpt = None,
     swarm: SwarmOpt = "default",
     phase_timeout: PhaseTimeoutOpt = 10.0,
+    secure: Annotated[
+        bool, typer.Option("--secure", help="Mutual TLS on every link, per-node access control at the router.")
+    ] = False,
+    certs: Annotated[
+        Path | None, typer.Option("--certs", help="--secure: certificates from make-certs.sh (default: new dev CA).")
+    ] = None,
     json_out: JsonOpt = False,
 ) -> None:
     """Run the swarm as separate processes over Zenoh, record it to MCAP, print the summary."""
@@ -139,6 +145,8 @@ def up(
         zenoh_config=zenoh_config,
         swarm=swarm,
         phase_timeout_s=phase_timeout,
+        secure=secure,
+        certs=certs,
     )
     try:
         sup = Supervisor(opts, on_progress=_progress_printer(json_out))

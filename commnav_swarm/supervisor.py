@@ -33,6 +33,7 @@ from commnav_swarm.health import Heartbeat
 from commnav_swarm.keys import BASE, CHANNEL, RECORDER, WORLD, Keys, robot_node
 from commnav_swarm.messages import Estimate, NodeEvent, RejectedMessage, Tick, decode
 from commnav_swarm.runs import resolve
+from commnav_swarm.security import identity, make_certs, write_profile
 
 CORE_ROLES = (WORLD, CHANNEL, BASE, RECORDER)
 STOP_GRACE_S = 4.0
@@ -56,6 +57,8 @@ class UpOptions:
     zenoh_config: Path | None = None
     swarm: str = "default"
     phase_timeout_s: float = 10.0
+    secure: bool = False  # mutual TLS on every link and per-node access control at the router
+    certs: Path | None = None  # the PKI for --secure (default: a development CA made for this run)
     extra_node_args: dict[str, list[str]] = field(default_factory=dict)  # role → extra CLI arguments
 
 
@@ -128,10 +131,11 @@ class Supervisor:
         self.events: queue.SimpleQueue[Tick | Estimate | NodeEvent] = queue.SimpleQueue()
         self.router: ZenohBus | None = None
         self.monitor: ZenohBus | None = None
+        self.node_configs: dict[str, Path] = {}
 
     # --- processes ---------------------------------------------------------------------------------------------
 
-    def node_command(self, role: str, endpoint: str, extra: list[str]) -> list[str]:
+    def node_command(self, role: str, name: str, endpoint: str, extra: list[str]) -> list[str]:
         o = self.opts
         cmd = [
             sys.executable,
@@ -154,15 +158,16 @@ class Supervisor:
         ]
         if o.rate_hz:
             cmd += ["--rate", str(o.rate_hz)]
-        if o.zenoh_config:
-            cmd += ["--zenoh-config", str(o.zenoh_config)]
+        config = self.node_configs.get(identity(name)) if o.secure else o.zenoh_config
+        if config:
+            cmd += ["--zenoh-config", str(config)]
         return cmd + extra + o.extra_node_args.get(role, [])
 
     def spawn(self, role: str, name: str, endpoint: str, extra: list[str]) -> None:
         log_path = self.logs / f"{role}{'' if name == role else '-' + name}.log"
         with open(log_path, "wb") as log:
             process = subprocess.Popen(
-                self.node_command(role, endpoint, extra),
+                self.node_command(role, name, endpoint, extra),
                 stdout=log,
                 stderr=subprocess.STDOUT,
                 stdin=subprocess.DEVNULL,
@@ -204,14 +209,26 @@ class Supervisor:
 
     # --- monitoring --------------------------------------------------------------------------------------------
 
+    def prepare_security(self, listen: str) -> None:
+        """Certificates (made for this run unless given) and the router's and every node's TLS configuration."""
+        certs = self.opts.certs
+        if certs is None:
+            certs = self.logs / "certs"
+            make_certs(certs, len(self.scn.robots))
+        self.node_configs = write_profile(
+            self.logs / "zenoh", certs.resolve(), [listen], self.opts.swarm, len(self.scn.robots)
+        )
+
     def open_sessions(self, endpoint: str) -> None:
         o = self.opts
         if o.connect is None:
             listen = o.listen or endpoint
-            self.router = ZenohBus.open(ZenohOptions(listen=(listen,), mode="router", config_file=o.zenoh_config))
+            config = self.node_configs["router"] if o.secure else o.zenoh_config
+            self.router = ZenohBus.open(ZenohOptions(listen=(listen,), mode="router", config_file=config))
             self.monitor = self.router
         else:
-            self.monitor = ZenohBus.open(ZenohOptions(connect=(o.connect,), config_file=o.zenoh_config))
+            config = self.node_configs["supervisor"] if o.secure else o.zenoh_config
+            self.monitor = ZenohBus.open(ZenohOptions(connect=(o.connect,), config_file=config))
         for key, kind in (
             (self.keys.tick, Tick),
             (self.keys.estimate, Estimate),
@@ -241,7 +258,10 @@ class Supervisor:
         if self.opts.connect is not None:
             endpoint = self.opts.connect
         else:
-            endpoint = client_endpoint(self.opts.listen or f"tcp/127.0.0.1:{free_tcp_port()}")
+            scheme = "tls" if self.opts.secure else "tcp"
+            endpoint = client_endpoint(self.opts.listen or f"{scheme}/127.0.0.1:{free_tcp_port()}")
+        if self.opts.secure:
+            self.prepare_security(self.opts.listen or endpoint)
         self.spawn_all(endpoint)  # before any session is opened in this process
         interrupted = False
         try:

@@ -3,7 +3,8 @@
 Facts this module is built on (verified on zenoh-python 1.10 here): sessions are opened only in the process that uses
 them (never fork afterwards); a client waits for a router that starts later only with ``connect/timeout_ms = -1``;
 multicast scouting is disabled and endpoints are explicit; every publisher uses congestion control BLOCK, because the
-default DROP loses messages under load; callback subscribers run on their own threads, so everything is handed to the
+default DROP loses messages under load (and puts go on declared key expressions, see ``publish_bytes``); callback
+subscribers run on their own threads, so everything is handed to the
 owning node through a thread-safe queue, and sessions are always closed (an open callback thread keeps the
 interpreter alive).
 """
@@ -83,7 +84,7 @@ class ZenohBus:
 
     def __init__(self, session: zenoh.Session) -> None:
         self.session = session
-        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._publishers: dict[str, zenoh.KeyExpr] = {}
         self._keep: list[Any] = []  # declared entities live as long as the bus
         self._lock = threading.Lock()  # publishing happens from the main thread and from callbacks
         self.published = 0
@@ -96,13 +97,16 @@ class ZenohBus:
         self.publish_bytes(key, encode(msg))
 
     def publish_bytes(self, key: str, data: bytes) -> None:
+        # A declared key expression and session.put, not a declared Publisher: with access control enabled, the
+        # router of zenoh 1.10 drops every put of a declared Publisher after its first (measured here; see
+        # docs/design.md), while puts on a declared key expression pass the same rules.
         with self._lock:
-            pub = self._publishers.get(key)
-            if pub is None:
-                pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
-                self._publishers[key] = pub
+            expr = self._publishers.get(key)
+            if expr is None:
+                expr = self.session.declare_keyexpr(key)
+                self._publishers[key] = expr
             self.published += 1
-        pub.put(data)
+        self.session.put(expr, data, congestion_control=zenoh.CongestionControl.BLOCK)
 
     def subscribe(self, pattern: str, handler: SampleHandler) -> None:
         """Call ``handler(key, payload, publish_time_ns)`` for every PUT on ``pattern`` (on a Zenoh thread)."""

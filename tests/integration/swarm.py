@@ -44,9 +44,9 @@ def summary_of(proc: subprocess.CompletedProcess[str]) -> dict:
 class LiveSwarm:
     """``commnav up … --listen`` in the background, plus a test client on the same router."""
 
-    def __init__(self, tmp: Path, *args: str) -> None:
+    def __init__(self, tmp: Path, *args: str, scheme: str = "tcp", client_config: Path | None = None) -> None:
         self.port = free_port()
-        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.endpoint = f"{scheme}/127.0.0.1:{self.port}"
         self.record = tmp / "run.mcap"
         self.proc = subprocess.Popen(
             ["commnav", "up", "--listen", self.endpoint, "--record", str(self.record), "--json", *args],
@@ -55,7 +55,9 @@ class LiveSwarm:
             text=True,
         )
         give_up = time.monotonic() + 60  # the supervisor opens its router after spawning the nodes
-        self.client = ZenohBus.open(ZenohOptions(connect=(self.endpoint,)), lambda: time.monotonic() < give_up)
+        self.client = ZenohBus.open(
+            ZenohOptions(connect=(self.endpoint,), config_file=client_config), lambda: time.monotonic() < give_up
+        )
         self.ticks: queue.SimpleQueue[int] = queue.SimpleQueue()
         self.last_step = -1
         self.client.subscribe("commnav/default/tick", lambda _k, data, _t: self._tick(data))

@@ -1,0 +1,177 @@
+"""Mutual TLS and per-node access control for the swarm, generated from the key scheme (one source of truth).
+
+Every link is TLS with client certificates (``enable_mtls``); a node's identity is its certificate's common name
+(``world``, ``channel``, ``base``, ``recorder``, ``robot-<j>``). The router denies by default and allows, per
+identity, exactly what the role does: put on its own keys, subscribe to its inputs, declare its own liveliness token.
+Zenoh's router checks each direction of a hop, so every role also gets egress permission for what it receives.
+
+Threat model (see also README):
+* an outsider on the network without a certificate signed by the swarm's CA cannot complete the TLS handshake, so it
+  can neither read nor inject anything; it can still load or block the network (TCP denial of service);
+* a compromised robot j can publish only robot j's keys (its outbox ``tx/j``, ``report/j``, ``event/j``, its token
+  ``alive/j``) and read only its inputs (``tick``, ``rx/j``, ``event/world``): it can lie about its own measurements
+  and position — and so bias the estimate, within what the filter's noise model trusts — but cannot speak for another
+  robot, the base, the world or the channel proxy, nor read other robots' inboxes. Every node also checks that a
+  message's sender matches its key, which catches a forgery the router missed.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from commnav_swarm.keys import BASE, CHANNEL, RECORDER, WORLD, Keys, robot_node
+
+CA = "ca.crt"
+
+
+def identity(node: str) -> str:
+    """The certificate common name of a node: ``robot-<j>`` for robot j, else the node's name."""
+    return f"robot-{node}" if node.isdigit() else node
+
+
+def _role_keys(keys: Keys, node: str) -> dict[str, list[str]]:
+    """What a node publishes, subscribes to, and which liveliness tokens it declares and watches."""
+    p = keys.prefix
+    common_in = [keys.tick, keys.event(WORLD)]
+    if node == WORLD:
+        return {
+            "put": [keys.tick, keys.event(WORLD)],
+            "sub": [keys.reports],
+            "watch": [keys.alive_all],
+            "serve": [keys.claim_all],
+        }
+    if node == CHANNEL:
+        return {
+            "put": [f"{p}/rx/*", keys.links, keys.event(CHANNEL)],
+            "sub": [*common_in, keys.tx_all],
+            "watch": [keys.alive_all],
+            "serve": [],
+        }
+    if node == BASE:
+        return {
+            "put": [keys.tx(BASE), keys.estimate, keys.event(BASE)],
+            "sub": [*common_in, keys.rx(BASE)],
+            "watch": [],
+            "serve": [],
+        }
+    if node == RECORDER:
+        return {"put": [keys.event(RECORDER)], "sub": [keys.everything], "watch": [keys.alive_all], "serve": []}
+    return {
+        "put": [keys.tx(node), keys.report(int(node)), keys.event(node)],
+        "sub": [*common_in, keys.rx(node)],
+        "watch": [],
+        "serve": [],
+        "ask": [keys.claim_all],
+    }
+
+
+def access_control(swarm: str, robots: int, extra_readers: tuple[str, ...] = ("supervisor",)) -> dict[str, Any]:
+    """The router's ``access_control`` section: default deny, one policy per node identity.
+
+    ``extra_readers``: identities allowed to watch everything without publishing (the supervisor's monitor).
+    """
+    keys = Keys(swarm)
+    nodes = [WORLD, CHANNEL, BASE, RECORDER, *(robot_node(j) for j in range(robots))]
+    rules, subjects, policies = [], [], []
+
+    def rule(rid: str, messages: list[str], flow: str, exprs: list[str]) -> str:
+        rules.append({"id": rid, "messages": messages, "flows": [flow], "permission": "allow", "key_exprs": exprs})
+        return rid
+
+    for node in nodes:
+        who = identity(node)
+        k = _role_keys(keys, node)
+        ids = [
+            rule(f"{who}-publish", ["put", "delete"], "ingress", k["put"]),
+            rule(f"{who}-subscribe", ["declare_subscriber"], "ingress", k["sub"]),
+            rule(f"{who}-receive", ["put", "delete"], "egress", k["sub"]),
+            rule(f"{who}-token", ["liveliness_token"], "ingress", [keys.alive(node)]),
+        ]
+        if k["watch"]:
+            ids.append(
+                rule(f"{who}-watch", ["declare_liveliness_subscriber", "liveliness_query"], "ingress", k["watch"])
+            )
+            ids.append(rule(f"{who}-see-tokens", ["liveliness_token"], "egress", k["watch"]))
+        if k["serve"]:
+            ids.append(rule(f"{who}-serve", ["declare_queryable", "reply"], "ingress", k["serve"]))
+            ids.append(rule(f"{who}-queries", ["query"], "egress", k["serve"]))
+        if k.get("ask"):
+            ids.append(rule(f"{who}-ask", ["query"], "ingress", k["ask"]))
+            ids.append(rule(f"{who}-answers", ["reply"], "egress", k["ask"]))
+        subjects.append({"id": who, "cert_common_names": [who]})
+        policies.append({"rules": ids, "subjects": [who]})
+    for who in extra_readers:
+        ids = [
+            rule(
+                f"{who}-subscribe",
+                ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],
+                "ingress",
+                [keys.everything],
+            ),
+            rule(f"{who}-receive", ["put", "delete", "liveliness_token"], "egress", [keys.everything]),
+        ]
+        subjects.append({"id": who, "cert_common_names": [who]})
+        policies.append({"rules": ids, "subjects": [who]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
+
+
+def router_config(certs: Path, listen: list[str], swarm: str, robots: int) -> dict[str, Any]:
+    """A router configuration: TLS listeners requiring client certificates, and the access control above."""
+    return {
+        "mode": "router",
+        "listen": {"endpoints": listen},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}, "delay": 0},
+        "transport": {
+            "link": {
+                "tls": {
+                    "root_ca_certificate": str(certs / CA),
+                    "listen_private_key": str(certs / "router.key"),
+                    "listen_certificate": str(certs / "router.crt"),
+                    "enable_mtls": True,
+                }
+            }
+        },
+        "access_control": access_control(swarm, robots),
+    }
+
+
+def client_config(certs: Path, who: str) -> dict[str, Any]:
+    """A node's configuration: its certificate and the CA that signed the router's (endpoints come from --connect)."""
+    return {
+        "mode": "client",
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+        "transport": {
+            "link": {
+                "tls": {
+                    "root_ca_certificate": str(certs / CA),
+                    "connect_private_key": str(certs / f"{who}.key"),
+                    "connect_certificate": str(certs / f"{who}.crt"),
+                    "enable_mtls": True,  # without it the client sends no certificate and is refused
+                }
+            }
+        },
+    }
+
+
+def write_profile(out: Path, certs: Path, listen: list[str], swarm: str, robots: int) -> dict[str, Path]:
+    """Write ``router.json5`` and ``<identity>.json5`` for every node into ``out``; return them by identity."""
+    out.mkdir(parents=True, exist_ok=True)
+    files = {"router": out / "router.json5"}
+    files["router"].write_text(json.dumps(router_config(certs, listen, swarm, robots), indent=2) + "\n")
+    for who in [WORLD, CHANNEL, BASE, RECORDER, "supervisor", *(identity(robot_node(j)) for j in range(robots))]:
+        files[who] = out / f"{who}.json5"
+        files[who].write_text(json.dumps(client_config(certs, who), indent=2) + "\n")
+    return files
+
+
+def make_certs(out: Path, robots: int, extra_san: str = "") -> None:
+    """Run the development-PKI script (docker/secure/make-certs.sh, shipped inside the package as well)."""
+    import subprocess
+    from importlib import resources
+
+    script = resources.files("commnav_swarm").joinpath("make-certs.sh")
+    subprocess.run(
+        ["bash", str(script), str(out), str(robots), extra_san], check=True, capture_output=True, timeout=120
+    )

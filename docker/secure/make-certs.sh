@@ -1,0 +1,1 @@
+../../commnav_swarm/make-certs.sh

@@ -1,0 +1,138 @@
+"""The security profile on loopback: mutual TLS keeps strangers out, access control keeps robots to their own keys."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+import zenoh
+from mcap.reader import make_reader
+
+from commnav_swarm import messages as m
+from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions
+from commnav_swarm.security import make_certs, write_profile
+from tests.integration.swarm import LiveSwarm, commnav, free_port, summary_of
+
+FORGED = 4242.0  # a value no honest message carries
+
+
+@pytest.fixture(scope="module")
+def pki(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    base = tmp_path_factory.mktemp("pki")
+    make_certs(base / "swarm", robots=4)
+    make_certs(base / "other", robots=4)  # a second, unrelated CA
+    return base / "swarm", base / "other"
+
+
+def open_client(endpoint: str, tls: dict | None) -> zenoh.Session:
+    cfg = {
+        "mode": "client",
+        "connect": {"endpoints": [endpoint], "timeout_ms": 3000},
+        "scouting": {"multicast": {"enabled": False}},
+    }
+    if tls is not None:
+        cfg["transport"] = {"link": {"tls": tls}}
+    return zenoh.open(zenoh.Config.from_json5(json.dumps(cfg)))
+
+
+def test_clients_without_a_certificate_of_the_swarm_ca_are_refused(pki, tmp_path: Path) -> None:
+    swarm_ca, other_ca = pki
+    endpoint = f"tls/127.0.0.1:{free_port()}"
+    files = write_profile(tmp_path, swarm_ca, [endpoint], "default", robots=4)
+    router = subprocess.Popen(["commnav", "router", "--config", str(files["router"])], stderr=subprocess.DEVNULL)
+    try:
+        trust = {"root_ca_certificate": str(swarm_ca / "ca.crt")}
+        member = None
+        deadline = time.monotonic() + 30
+        while member is None:  # the robot's own certificate gets in (once the router is up)
+            try:
+                member = open_client(
+                    endpoint,
+                    {
+                        **trust,
+                        "connect_private_key": str(swarm_ca / "robot-0.key"),
+                        "connect_certificate": str(swarm_ca / "robot-0.crt"),
+                        "enable_mtls": True,
+                    },
+                )
+            except zenoh.ZError:
+                assert time.monotonic() < deadline, "the TLS router never accepted a valid client"
+        member.close()
+        with pytest.raises(zenoh.ZError):  # no client certificate at all
+            open_client(endpoint, trust)
+        with pytest.raises(zenoh.ZError):  # a certificate signed by another CA
+            open_client(
+                endpoint,
+                {
+                    **trust,
+                    "connect_private_key": str(other_ca / "robot-0.key"),
+                    "connect_certificate": str(other_ca / "robot-0.crt"),
+                    "enable_mtls": True,
+                },
+            )
+        with pytest.raises(zenoh.ZError):  # plain TCP to the TLS port
+            open_client(endpoint.replace("tls/", "tcp/"), None)
+    finally:
+        router.terminate()
+        router.wait(timeout=30)
+
+
+def test_a_robot_cannot_speak_for_another_and_secure_runs_match_plain_ones(pki, tmp_path: Path) -> None:
+    swarm_ca, _ = pki
+    steps = 150
+    plain = summary_of(commnav("sim", "--scenario", "fig3", "--steps", str(steps), "--json"))
+    swarm = LiveSwarm(
+        tmp_path,
+        "--secure",
+        "--certs",
+        str(swarm_ca),
+        "--steps",
+        str(steps),
+        scheme="tls",
+        client_config=write_profile(tmp_path / "watcher", swarm_ca, [], "default", 4)["supervisor"],
+    )
+    attacker_cfg = write_profile(tmp_path / "attacker", swarm_ca, [], "default", 4)["robot-2"]
+    try:
+        give_up = time.monotonic() + 60
+        attacker = ZenohBus.open(
+            ZenohOptions(connect=(swarm.endpoint,), config_file=attacker_cfg), lambda: time.monotonic() < give_up
+        )
+        swarm.wait_for_step(10)
+        p = (FORGED, FORGED)
+        for step in range(swarm.last_step, swarm.last_step + 5):
+            meas = m.Measurement(step=step, sender="1", robot=1, position_m=p, z_m=p)
+            attacker.publish(
+                "commnav/default/tx/1",
+                m.Outbox(step=step, sender="1", phase="sense", packets=(m.Addressed(peer="base", msg=meas),)),
+            )
+            attacker.publish(
+                "commnav/default/report/1",
+                m.RobotReport(step=step, sender="1", robot=1, position_m=p, controlled=True, neighbours=()),
+            )
+            attacker.publish(
+                "commnav/default/rx/base",
+                m.Inbox(step=step, sender="channel", phase="route_up", packets=(m.Addressed(peer="1", msg=meas),)),
+            )
+        attacker.publish_bytes("commnav/default/tx/2", b"robot-2 may use its own key")  # allowed, and garbage
+        code, summary, stderr = swarm.finish()
+        attacker.close()
+    finally:
+        swarm.close()
+    assert code == 0, stderr[-3000:]
+    assert summary["history_sha256"] == plain["history_sha256"]  # the forgeries changed nothing
+    forged, own_key_garbage, base_rejects = 0, 0, None
+    with open(swarm.record, "rb") as f:
+        for _schema, channel, msg in make_reader(f).iter_messages():
+            forged += str(FORGED) in msg.data.decode()
+            if channel.topic == "/_rejected":
+                own_key_garbage += json.loads(msg.data)["key"].endswith("/tx/2")
+            if channel.topic == "/event/base":
+                event = m.decode(msg.data, m.NodeEvent)
+                if event.event == "stopped":
+                    base_rejects = json.loads(event.detail)["rejected"]
+    assert forged == 0  # the router dropped every forgery: nobody, not even the recorder, received one
+    assert base_rejects == {}  # the base never saw one to reject
+    assert own_key_garbage == 1  # …while robot-2's own key still went through (the rules are per key)
