@@ -410,6 +410,28 @@ def paper(
     typer.echo(f"wrote fig3.png … fig9.png, fig6.csv, fig9.csv and README.md to {out}")
 
 
+@app.command("secure-config")
+def secure_config(
+    out: Annotated[Path, typer.Option("--out", help="Directory for router.json5 and <node>.json5.")],
+    robots: Annotated[int, typer.Option("--robots", help="Number of robots (robot-0 … robot-N−1).")] = 4,
+    swarm: SwarmOpt = "default",
+    listen: Annotated[str, typer.Option("--listen", help="The router's TLS endpoint.")] = "tls/0.0.0.0:7447",
+    certs_dir: Annotated[
+        Path, typer.Option("--certs-dir", help="Where the certificates are, as the nodes will see them.")
+    ] = Path("/etc/commnav/certs"),
+    make_certs_in: Annotated[
+        Path | None, typer.Option("--make-certs", help="Also create a development CA and certificates here.")
+    ] = None,
+) -> None:
+    """Write the secure profile: a TLS router with per-node access control, and each node's TLS configuration."""
+    from commnav_swarm.security import make_certs, write_profile
+
+    if make_certs_in is not None:
+        make_certs(make_certs_in, robots)
+    files = write_profile(out, certs_dir, [listen], swarm, robots)
+    typer.echo(f"wrote {len(files)} configurations to {out} (certificates expected in {certs_dir})")
+
+
 @app.command()
 def health(
     file: Annotated[Path | None, typer.Option("--file", envvar="COMMNAV_HEALTH_FILE", help="Heartbeat file.")] = None,

@@ -9,6 +9,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
+import yaml
 
 from commnav_swarm import netns
 from commnav_swarm.history import summary
@@ -81,3 +82,38 @@ def test_multi_host_namespaces_reproduce_the_single_host_run(tmp_path: Path) -> 
     claimed = sorted(int(j) for j in re.findall(r"alive as commnav/default/alive/(\d+)", logs))
     assert claimed == list(range(robots))  # the scaled robot service claimed every id once
     assert subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout.count(deployment.tag) == 0
+
+
+SECURE = ROOT / "docker" / "secure"
+
+
+@needs_compose
+def test_secure_override_gives_every_node_its_own_tls_identity() -> None:
+    proc = subprocess.run(
+        ["docker-compose", "-f", str(COMPOSE), "-f", str(SECURE / "compose.secure.yaml"), "config"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    services = yaml.safe_load(proc.stdout)["services"]
+    assert services["router"]["command"] == ["router", "--config", "/etc/commnav/zenoh/router.json5"]
+    identities = set()
+    for name, svc in services.items():
+        if name in ("router", "robot"):
+            continue
+        env = svc["environment"]
+        assert env["COMMNAV_CONNECT"] == "tls/router:7447", name
+        config = Path(env["COMMNAV_ZENOH_CONFIG"])
+        identities.add(config.stem)
+        assert (SECURE / "zenoh" / config.name).is_file(), name
+    assert identities == {"world", "channel", "base", "recorder", "robot-0", "robot-1", "robot-2", "robot-3"}
+
+
+def test_committed_secure_configs_are_what_the_generator_writes(tmp_path: Path) -> None:
+    from commnav_swarm.security import write_profile
+
+    files = write_profile(tmp_path, Path("/etc/commnav/certs"), ["tls/0.0.0.0:7447"], "default", robots=4)
+    for who, path in files.items():
+        assert (SECURE / "zenoh" / path.name).read_text() == path.read_text(), who
+    assert sorted(p.name for p in (SECURE / "zenoh").iterdir()) == sorted(p.name for p in files.values())
