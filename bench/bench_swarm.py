@@ -24,7 +24,7 @@ import numpy as np
 from mcap.reader import make_reader
 
 from commnav_swarm.messages import encode
-from commnav_swarm.recording.mcap_log import TYPES_BY_SCHEMA
+from commnav_swarm.recording.mcap_log import TYPES_BY_SCHEMA, steps_per_second
 from commnav_swarm.roles import channel, robot, world
 from commnav_swarm.runs import prepare
 from commnav_swarm.supervisor import free_tcp_port
@@ -155,22 +155,18 @@ def swarm_run(robots: int, steps: int, tmp: Path) -> dict:
     out, err = proc.communicate()
     if proc.returncode != 0:
         raise RuntimeError(f"commnav up failed ({proc.returncode}): {err[-2000:]}")
-    ticks, per_sender, stopped = [], Counter(), {}
+    per_sender, stopped = Counter(), {}
     with open(record, "rb") as f:
-        for schema, ch, msg in make_reader(f).iter_messages(log_time_order=False):
+        for schema, _channel, msg in make_reader(f).iter_messages(log_time_order=False):
             if schema.name not in TYPES_BY_SCHEMA:
                 continue
             data = json.loads(msg.data)
-            per_sender["channel" if ch.topic.startswith("/rx/") else data["sender"]] += 1
-            if ch.topic == "/tick":
-                ticks.append(msg.publish_time)
-            elif data.get("event") == "stopped":
+            per_sender[data["sender"]] += 1
+            if data.get("event") == "stopped":
                 stopped[data["sender"]] = json.loads(data["detail"])["published"]
-    ticks.sort()
-    elapsed = (ticks[-1] - ticks[0]) / 1e9
     missing = {s: n - per_sender[s] for s, n in stopped.items() if per_sender[s] != n}
     return {
-        "steps_per_s": (len(ticks) - 1) / elapsed,
+        "steps_per_s": steps_per_second(record),
         "peak_rss_mb": peak,
         "dropped_by_recorder": missing,
         "summary": json.loads(out),

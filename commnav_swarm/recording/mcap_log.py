@@ -366,3 +366,15 @@ def recover(src: Path, dst: Path) -> dict[str, int]:
             writer.start(profile="", library=f"commnav-swarm {__version__} (recovered)")
         writer.finish()
     return {"messages": copied, "channels": len(channels)}
+
+
+def steps_per_second(path: Path) -> float:
+    """Lockstep throughput of a recorded run, from the publish times (router timestamps) of its ticks."""
+    times = []
+    with open(path, "rb") as f:
+        for _schema, _channel, message in make_reader(f).iter_messages(topics=["/tick"], log_time_order=False):
+            times.append(message.publish_time)
+    if len(times) < 2:
+        raise ValueError(f"{path}: fewer than two ticks")
+    times.sort()
+    return (len(times) - 1) / ((times[-1] - times[0]) / 1e9)
