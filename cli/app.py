@@ -504,10 +504,11 @@ def print_summary(s: dict[str, Any]) -> None:
         where = "—" if pos[0] is None else f"({pos[0]:.2f}, {pos[1]:.2f})"
         table.add_row(str(j), f"{100 * frac:.1f} %" if frac is not None else "—", shown, where)
     console.print(table)
-    rmse = s["rmse_m"]
+    rmse, clearance = s["rmse_m"], s["min_clearance_m"]
+    number = lambda x: "—" if x is None else f"{x:.3f}"  # noqa: E731
     console.print(
         f"sweet spot r_s = {s['sweet_spot_radius_m']} m · target estimate RMSE (2nd half) = "
-        f"{rmse:.3f} m · min clearance = {s['min_clearance_m']:.3f} m"
+        f"{number(rmse)} m · min clearance = {number(clearance)} m"
     )
     console.print(f"history sha256 {s['history_sha256']}")
 

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from commnav_swarm.environment import Environment
-from commnav_swarm.keys import BASE, node_robot
+from commnav_swarm.keys import BASE, WORLD, node_robot
 from commnav_swarm.messages import Estimate, LinkBatch, LinkDecision, Message, NodeEvent, RobotReport, Tick
 from commnav_swarm.model.workspace import clearances_m
 
@@ -218,7 +218,7 @@ def summary(h: History) -> dict[str, Any]:
                     s.workspace.radius_m,
                 ),
             )
-    lost = sorted({int(e.node) for e in h.events if e.event == "robot_lost" and e.node.isdigit()})
+    lost = sorted({int(e.node) for e in h.events if e.event == "robot_lost" and e.sender == WORLD and e.node.isdigit()})
     return {
         "scenario": s.name,
         "mode": s.mode,
@@ -233,13 +233,18 @@ def summary(h: History) -> dict[str, Any]:
             "estimate_m": _floats(h.estimate_m[K - 1]) if K else None,
         },
         "connected_fraction": _floats(up.sum(axis=0) / alive_steps),
-        "min_clearance_m": float(clearance),
-        "rmse_m": float(np.sqrt(np.nanmean(err**2))) if err.size else None,
+        "min_clearance_m": _finite(clearance),
+        "rmse_m": _finite(np.sqrt(np.nanmean(err**2))) if err.size and not np.isnan(err).all() else None,
         "safe_disc": {"center_m": list(h.env.disc.center_m), "radius_m": h.env.disc.radius_m},
         "packets": {"sent": int(h.links["delivered"].size), "delivered": int(h.links["delivered"].sum())},
         "lost_robots": lost,
         "history_sha256": h.digest(),
     }
+
+
+def _finite(x: float) -> float | None:
+    """A JSON-safe number: None where nothing was measured (an empty run has no clearance or error)."""
+    return float(x) if np.isfinite(x) else None
 
 
 def _floats(a: np.ndarray) -> list[float | None]:

@@ -28,6 +28,7 @@ from commnav_swarm.messages import (
     Estimate,
     Inbox,
     LinkBatch,
+    LocalEstimate,
     Message,
     NodeEvent,
     Outbox,
@@ -41,8 +42,6 @@ WORLD = "world"
 CHANNEL = "channel"
 RECORDER = "recorder"
 BROADCAST = "all"
-
-KIND_TYPES: dict[str, type[Message]] = {kind: t for t, kind in KIND_OF.items()}
 
 
 def robot_node(robot: int) -> str:
@@ -122,9 +121,10 @@ class Keys:
         return _expected_type(self.prefix, key)
 
     def envelope_error(self, key: str, msg: Message, robots: int) -> tuple[str, str] | None:
-        """(reason, detail) if ``msg`` cannot have come from the node its key names, or names a robot outside
-        0..robots−1; None if the envelope is consistent. Every node and the recorder apply this check, to the
-        message and to every packet it carries."""
+        """(reason, detail) if ``msg`` cannot have come from the node its key names, names a robot outside
+        0..robots−1, carries a packet its author may not send (meas/info go to the base, beacons to all robots,
+        controls come from the base), or an information matrix that is not positive definite; None if consistent.
+        Every node and the recorder apply this check, to the message and to every packet it carries."""
         parts = self.relative(key).split("/")
         expected = _sender_of(parts)
         if expected is not None and msg.sender != expected:
@@ -135,22 +135,38 @@ class Keys:
             return problem
         if isinstance(msg, Outbox | Inbox):
             for packet in msg.packets:
-                inner = packet.msg
-                if inner.step != msg.step:
-                    return "step_mismatch", f"a step-{inner.step} packet in a step-{msg.step} {type(msg).__name__}"
-                author = msg.sender if isinstance(msg, Outbox) else packet.peer
-                addressee = packet.peer if isinstance(msg, Outbox) else parts[1]
-                if inner.sender != author:
-                    return "sender_mismatch", f"a packet from {inner.sender!r} in the {type(msg).__name__} of {author}"
-                owner = addressee if isinstance(inner, Control) else author
-                if str(inner.robot) != owner:
-                    return "sender_mismatch", f"robot {inner.robot} in a {KIND_OF[type(inner)]} packet of {owner}"
-                problem = _robots_in_range([packet.peer], robots)
+                problem = self._packet_error(msg, packet.peer, packet.msg, parts, robots)
                 if problem is not None:
                     return problem
         elif isinstance(msg, RobotReport) and str(msg.robot) != msg.sender:
             return "sender_mismatch", f"report of robot {msg.robot} from {msg.sender!r}"
         return None
+
+    @staticmethod
+    def _packet_error(
+        envelope: Outbox | Inbox, peer: str, inner: Message, parts: list[str], robots: int
+    ) -> tuple[str, str] | None:
+        outgoing = isinstance(envelope, Outbox)
+        author, addressee = (envelope.sender, peer) if outgoing else (peer, parts[1])
+        if inner.step != envelope.step:
+            return "step_mismatch", f"a step-{inner.step} packet in a step-{envelope.step} {type(envelope).__name__}"
+        if inner.sender != author:
+            return "sender_mismatch", f"a packet from {inner.sender!r} in the {type(envelope).__name__} of {author}"
+        kind = KIND_OF[type(inner)]
+        allowed = {"meas": (False, BASE), "info": (False, BASE), "beacon": (False, BROADCAST), "ctrl": (True, None)}
+        from_base, to = allowed[kind]
+        if (
+            (author == BASE) != from_base
+            or (to is not None and outgoing and addressee != to)
+            or (to == BASE and not outgoing and addressee != BASE)
+        ):
+            return "wrong_direction", f"a {kind} packet from {author} to {addressee}"
+        owner = addressee if isinstance(inner, Control) else author
+        if str(inner.robot) != owner:
+            return "sender_mismatch", f"robot {inner.robot} in a {kind} packet of {owner}"
+        if isinstance(inner, LocalEstimate) and not _positive_definite(inner.Y):
+            return "invalid", "an information matrix Y that is not symmetric positive definite"
+        return _robots_in_range([peer], robots)
 
     def relative(self, key: str) -> str:
         """The part of ``key`` after ``commnav/<swarm>/``."""
@@ -196,8 +212,16 @@ def _sender_of(parts: list[str]) -> str | None:
 
 
 def _robot_fields(msg: Message) -> list[str]:
-    robot = getattr(msg, "robot", None)
-    return [] if robot is None else [str(robot)]
+    """Every robot id a message names (its robot, its neighbours, the connected set, the roster)."""
+    ids = [getattr(msg, "robot", None)]
+    for name in ("neighbours", "connected", "robots"):
+        ids.extend(getattr(msg, name, ()))
+    return [str(j) for j in ids if j is not None]
+
+
+def _positive_definite(Y: tuple[tuple[float, float], tuple[float, float]]) -> bool:
+    (a, b), (c, d) = Y
+    return b == c and a > 0.0 and a * d - b * c > 1e-12 * max(a * d, 1e-300)
 
 
 def _robots_in_range(nodes: list[str], robots: int) -> tuple[str, str] | None:

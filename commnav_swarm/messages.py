@@ -80,7 +80,7 @@ class Beacon(Message, kw_only=True):
     description: ClassVar[str] = "robot position and radius broadcast to neighbours"
     robot: RobotId
     position_m: Point
-    radius_m: float
+    radius_m: Annotated[float, msgspec.Meta(gt=0.0)]
 
 
 class LinkDecision(Message, kw_only=True):

@@ -315,8 +315,9 @@ def check_geometry(s: Scenario) -> None:
     if math.hypot(*s.target.position_m) >= R:
         raise ScenarioError(f"target.position_m is outside the workspace (radius {R} m)")
     d = s.navigation.collision_range_m
-    widest = max(s.robots[i].radius_m + s.robots[j].radius_m for i in range(len(s.robots)) for j in range(i))
-    widest = widest if len(s.robots) > 1 else 0.0
+    widest = max(
+        (s.robots[i].radius_m + s.robots[j].radius_m for i in range(len(s.robots)) for j in range(i)), default=0.0
+    )
     if len(s.robots) > 1 and not widest < d < 2.0 * s.sensing.sweet_spot_radius_m:
         raise ScenarioError(
             f"navigation.collision_range_m must be in ({widest:g}, {2 * s.sensing.sweet_spot_radius_m:g}) m, "

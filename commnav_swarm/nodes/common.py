@@ -1,20 +1,31 @@
-"""Options every node takes, and the checks every node applies to what it receives."""
+"""What every node shares: its options, and the loop that feeds it messages, ticks and deadlines."""
 
 from __future__ import annotations
 
+import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from commnav_swarm.bus.zenoh_bus import ZenohOptions
-from commnav_swarm.keys import Keys
-from commnav_swarm.nodes.runtime import NodeRuntime
+from commnav_swarm.environment import Environment
+from commnav_swarm.keys import WORLD, Keys
+from commnav_swarm.messages import Tick
+from commnav_swarm.nodes.runtime import Inbound, Liveness, NodeRuntime, Stopped
+from commnav_swarm.runs import prepare
+from commnav_swarm.scenario import Scenario
 
 CLOCKS = ("lockstep", "realtime")
-SENSE_SHARE = 0.0
 FUSE_SHARE = 0.4
 ACT_SHARE = 0.8
 """Real-time clock: fractions of the step period at which the base fuses and the robots act."""
+
+# Lockstep: how many phase timeouts each role waits, in the order the phases run, so that a node downstream of a
+# silent one gives up after the node upstream of it did, and only the silent node is dropped.
+WAIT_FACTOR = {"channel": 1.0, "base": 2.0, "robot": 3.0, "world": 4.0}
+TICK_WINDOW = 8
+"""Ticks this many steps ahead are kept (a node that was paused catches up); further ones are rejected."""
 
 
 @dataclass(frozen=True)
@@ -42,23 +53,74 @@ class NodeOptions:
     def realtime(self) -> bool:
         return self.clock == "realtime"
 
+    def prepare(self) -> tuple[Scenario, Environment]:
+        return prepare(self.scenario, list(self.overrides), robots=self.robots, disc_cache=self.disc_cache)
+
 
 class NodeLoop:
-    """The waiting loop every node shares: feed inbox items to ``handle`` until a condition holds or a deadline.
+    """The loop every node runs: the session, the ticks of the current step and the next few, the end of the run,
+    real-time deadlines and lateness, and waits bounded by a condition or a deadline.
 
-    Subclasses provide ``rt`` (their NodeRuntime), ``handle(item)``, and the ``step``, ``ticks`` and ``finished``
-    attributes that :meth:`next_step` reads.
+    Subclasses call ``super().__init__`` and implement :meth:`on_message` for what is specific to their role.
     """
 
-    rt: NodeRuntime
-    step: int
-    ticks: dict
-    finished: bool
+    role = "node"
 
-    def handle(self, item) -> None:  # pragma: no cover - every node overrides it
-        raise NotImplementedError
+    def __init__(self, opts: NodeOptions, name: str) -> None:
+        self.opts = opts
+        self.scn, self.env = opts.prepare()
+        self.rt = NodeRuntime(self.role, name, opts.keys, opts.zenoh, len(self.scn.robots))
+        self.ticks: dict[int, Tick] = {}
+        self.periods: dict[int, tuple[float, float]] = {}  # step → (tick wall time, period) under real time
+        self.step = 0
+        self.finished = False
+        self.late: list[float] = []
 
-    def pump_until(self, done, deadline: float) -> bool:
+    @property
+    def wait_s(self) -> float:
+        """This role's bounded wait for a lockstep phase."""
+        return WAIT_FACTOR.get(self.role, 1.0) * self.opts.phase_timeout_s
+
+    # --- inputs ------------------------------------------------------------------------------------------------
+
+    def handle(self, item: Inbound | Liveness) -> None:
+        if isinstance(item, Liveness):
+            self.on_liveness(item)
+            return
+        msg, key = item.msg, item.key
+        if key == self.rt.keys.tick:
+            if msg.step < self.step:
+                self.rt.reject("stale_step", key, f"tick {msg.step} during step {self.step}")
+            elif msg.step > self.step + TICK_WINDOW:
+                self.rt.reject("future_step", key, f"tick {msg.step} during step {self.step}")
+            else:
+                self.ticks[msg.step] = msg
+                if msg.wall_time_s is not None and msg.period_s is not None:
+                    self.periods[msg.step] = (msg.wall_time_s, msg.period_s)
+        elif key == self.rt.keys.event(WORLD):
+            self.finished |= msg.event == "run_complete"
+        else:
+            self.on_message(item)
+
+    def on_message(self, item: Inbound) -> None:  # pragma: no cover - overridden where a node has more inputs
+        pass
+
+    def on_liveness(self, item: Liveness) -> None:
+        pass
+
+    def step_ok(self, key: str, step: int) -> bool:
+        """Accept messages of the current or the next step; count anything older or further ahead as rejected."""
+        if step < self.step:
+            self.rt.reject("stale_step", key, f"step {step} < current {self.step}")
+            return False
+        if step > self.step + 1:
+            self.rt.reject("future_step", key, f"step {step} > current {self.step} + 1")
+            return False
+        return True
+
+    # --- waiting -----------------------------------------------------------------------------------------------
+
+    def pump_until(self, done: Callable[[], bool], deadline: float) -> bool:
         """Handle inbox items until ``done()`` or the monotonic ``deadline``; returns whether ``done()`` held."""
         while not done():
             item = self.rt.next(deadline - time.monotonic())
@@ -68,18 +130,80 @@ class NodeLoop:
         return True
 
     def next_step(self) -> bool:
-        """Wait for the tick of the current step; False once the world has announced the end of the run."""
+        """Wait for the tick of the current step (skipping ahead if it was missed while this node was paused);
+        False once the world has announced the end of the run."""
         while not self.finished and self.step not in self.ticks:
-            self.pump_until(lambda: self.step in self.ticks or self.finished, time.monotonic() + 3600)
+            later = [k for k in self.ticks if k > self.step]
+            if later:
+                skipped = min(later) - self.step
+                self.rt.event(
+                    "skipped", self.rt.name, f"{skipped} step(s) missed; resuming at {min(later)}", step=self.step
+                )
+                self.step = min(later)
+                break
+            self.pump_until(
+                lambda: self.step in self.ticks or self.finished or any(k > self.step for k in self.ticks),
+                time.monotonic() + 3600,
+            )
         return not self.finished
 
+    def wait_phase(self, done: Callable[[], bool], what: str) -> None:
+        """Lockstep: wait (bounded) for ``done``; on timeout record it and carry on without."""
+        if not self.pump_until(done, time.monotonic() + self.wait_s):
+            self.rt.event(
+                "phase_timeout", self.rt.name, f"{what} at step {self.step} without waiting longer", step=self.step
+            )
 
-def step_ok(rt: NodeRuntime, key: str, step: int, current: int) -> bool:
-    """Accept messages of the current or the next step; count anything older or further ahead as rejected."""
-    if step < current:
-        rt.reject("stale_step", key, f"step {step} < current {current}")
-        return False
-    if step > current + 1:
-        rt.reject("future_step", key, f"step {step} > current {current} + 1")
-        return False
-    return True
+    def wait_until_share(self, step: int, share: float) -> None:
+        """Real time: handle inputs until ``share`` of step ``step``'s period has passed on the wall clock."""
+        self.pump_until(lambda: False, time.monotonic() + max(0.0, self.deadline(step, share) - time.time()))
+
+    # --- real-time bookkeeping ---------------------------------------------------------------------------------
+
+    def deadline(self, step: int, share: float) -> float:
+        """Wall-clock time at ``share`` of step ``step``'s period (0 if its tick carried no wall clock)."""
+        wall, period = self.periods.get(step, (0.0, 0.0))
+        return wall + share * period
+
+    def note_late(self, step: int, share: float, received_s: float) -> None:
+        """A packet of a step already closed: record how late it was against its deadline."""
+        if step in self.periods:
+            self.late.append(received_s - self.deadline(step, share))
+
+    def flush_late(self, step: int) -> None:
+        """Publish this step's lateness measurements (if any) as a ``late`` event; forget old deadlines."""
+        if self.late:
+            self.rt.event(
+                "late",
+                self.rt.name,
+                json.dumps({"step": step, "lateness_s": [round(x, 6) for x in self.late]}),
+                step=step,
+            )
+            self.late = []
+        for old in [k for k in self.periods if k < step - TICK_WINDOW]:
+            del self.periods[old]
+
+    # --- lifecycle ---------------------------------------------------------------------------------------------
+
+    def serve(self) -> int:
+        """Run the node (``run_node``) with the exit-code convention: 0 done, 130 stopped."""
+        try:
+            return self.run_node()
+        except Stopped:
+            return 130
+        finally:
+            self.rt.close()
+
+    def run_node(self) -> int:  # pragma: no cover - every node overrides it
+        raise NotImplementedError
+
+
+def main_of(node_class: type[NodeLoop]) -> Callable[[NodeOptions], int]:
+    """The ``main(opts)`` of a node class: build it, install the signal handlers, serve."""
+
+    def main(opts: NodeOptions) -> int:
+        node = node_class(opts)
+        node.rt.install_signal_handlers()
+        return node.serve()
+
+    return main

@@ -19,7 +19,6 @@ from commnav_swarm.messages import NodeEvent, RejectedMessage, decode
 from commnav_swarm.nodes.common import NodeOptions
 from commnav_swarm.nodes.runtime import NodeRuntime
 from commnav_swarm.recording.mcap_log import McapLog
-from commnav_swarm.runs import prepare
 
 GRACE_S = 10.0
 
@@ -29,9 +28,7 @@ class RecorderNode:
         if opts.record is None:
             raise ValueError("the recorder needs an output file (--record PATH.mcap)")
         self.opts = opts
-        self.scn, self.env = prepare(
-            opts.scenario, list(opts.overrides), robots=opts.robots, disc_cache=opts.disc_cache
-        )
+        self.scn, self.env = opts.prepare()
         self.rt = NodeRuntime("recorder", RECORDER, opts.keys, opts.zenoh, len(self.scn.robots))
         self.samples: queue.SimpleQueue[tuple[str, bytes, int | None] | tuple[str, bool]] = queue.SimpleQueue()
         self.seen_alive: set[str] = set()
@@ -74,9 +71,9 @@ class RecorderNode:
         bus.watch_liveliness(rt.keys.alive_all, self.on_liveliness)
         rt.announce()
         rt.log.info("recording to %s", path)
-        written = 0
         try:
             while not rt.stop.is_set() and not self.finished():
+                rt.heartbeat.beat()
                 try:
                     item = self.samples.get(timeout=0.2)
                 except queue.Empty:
@@ -89,9 +86,8 @@ class RecorderNode:
                         self.seen_alive.add(node)
                     continue
                 key, payload, publish_ns = item
-                log.write(key, payload, publish_ns)
-                written += 1
-                self.note(key, payload)
+                if log.write(key, payload, publish_ns):  # only valid messages can end the recording
+                    self.note(key, payload)
             self.drain(log)
             return 0
         finally:

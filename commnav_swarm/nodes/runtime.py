@@ -4,7 +4,7 @@ Incoming bytes are decoded with the one message type their key carries (:meth:`K
 envelope is checked (:meth:`Keys.envelope_error`: the sender the key names, robot ids in range); anything else —
 malformed bytes, a valid message of the wrong type, an oversize payload, an unknown robot, a forged sender — is
 rejected, counted by reason and logged once per reason, and never reaches the node's logic. Nodes add the step
-check (a step from the past or future) through :func:`commnav_swarm.nodes.common.step_ok`.
+check (a step from the past or future) through :meth:`commnav_swarm.nodes.common.NodeLoop.step_ok`.
 Callbacks run on Zenoh threads; they only put items on a thread-safe queue that the node's main thread drains.
 """
 

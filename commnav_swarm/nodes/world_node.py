@@ -5,9 +5,9 @@ Publishes: ``tick`` (opens each step), ``event/world`` (robot joined/lost, timin
 Serves: ``claim/*`` (a robot without ``--id`` asks for a free one).
 
 Lockstep: tick k is published once every live robot has reported step k − 1 (a robot whose token disappears, or
-that stays silent past the phase timeout, is dropped from the roster and the loss recorded). Real time: ticks
-follow the wall clock at ``rate_hz``; a report that misses its tick is late (its lateness is recorded) and the robot
-stays where it was.
+that stays silent past the bounded wait, is dropped from the roster and the loss recorded). Real time: ticks follow
+the wall clock at ``rate_hz``; a report that misses its tick is late (its lateness is recorded) and the world keeps
+the robot where it last knew it (the robot adopts that position from the next tick).
 """
 
 from __future__ import annotations
@@ -19,56 +19,52 @@ import time
 import msgspec
 
 from commnav_swarm.keys import BASE, CHANNEL, WORLD, node_robot, robot_node
-from commnav_swarm.messages import RobotReport, Tick
-from commnav_swarm.nodes.common import NodeLoop, NodeOptions
-from commnav_swarm.nodes.runtime import Inbound, Liveness, NodeRuntime, Stopped
+from commnav_swarm.messages import RobotReport
+from commnav_swarm.nodes.common import NodeLoop, NodeOptions, main_of
+from commnav_swarm.nodes.runtime import Inbound, Liveness
 from commnav_swarm.roles import world
-from commnav_swarm.runs import prepare
 
 
 class WorldNode(NodeLoop):
+    role = "world"
+
     def __init__(self, opts: NodeOptions) -> None:
-        self.opts = opts
-        self.scn, self.env = prepare(
-            opts.scenario, list(opts.overrides), robots=opts.robots, disc_cache=opts.disc_cache
-        )
-        self.rt = NodeRuntime("world", WORLD, opts.keys, opts.zenoh, len(self.scn.robots))
+        super().__init__(opts, WORLD)
         self.alive: set[str] = set()
         self.claimed: dict[str, int] = {}  # claim token → robot id
-        self.claim_lock = threading.Lock()
+        self.lock = threading.Lock()  # claims are answered on a Zenoh thread
+        self.started = False
         self.reports: dict[int, RobotReport] = {}
-        self.step = 0
         self.state: world.WorldState | None = None
-        self.late: list[float] = []
+        self.period_s = 1.0 / opts.rate_hz if opts.rate_hz else self.scn.dt_s
+        self.t0 = 0.0
 
     # --- robot ids ---------------------------------------------------------------------------------------------
 
-    def answer_claim(self, key: str, payload: bytes) -> bytes | None:
+    def answer_claim(self, key: str, _payload: bytes) -> bytes | None:
         """Give the lowest robot id that is neither alive nor already claimed (same token → same id)."""
         token = key.rsplit("/", 1)[-1]
-        with self.claim_lock:
+        with self.lock:
             if token in self.claimed:
                 return json.dumps({"robot": self.claimed[token]}).encode()
             taken = set(self.claimed.values()) | {node_robot(n) for n in self.alive if node_robot(n) is not None}
             free = [j for j in range(len(self.scn.robots)) if j not in taken]
-            if not free or self.state is not None:
+            if not free or self.started:
                 return json.dumps({"error": "no free robot id (the swarm is full or already running)"}).encode()
             self.claimed[token] = free[0]
-            self.rt.log.info("robot id %d claimed by %s", free[0], token)
-            return json.dumps({"robot": free[0]}).encode()
+        self.rt.log.info("robot id %d claimed by %s", free[0], token)
+        return json.dumps({"robot": free[0]}).encode()
 
     # --- inputs ------------------------------------------------------------------------------------------------
 
-    def handle(self, item: Inbound | Liveness) -> None:
-        if isinstance(item, Liveness):
-            if item.alive:
-                self.alive.add(item.node)
-            else:
-                self.alive.discard(item.node)
-                robot = node_robot(item.node)
-                if robot is not None and self.state is not None and robot in self.state.positions_m:
-                    self.lose(robot, "its liveliness token disappeared")
-            return
+    def on_liveness(self, item: Liveness) -> None:
+        with self.lock:
+            (self.alive.add if item.alive else self.alive.discard)(item.node)
+        robot = node_robot(item.node)
+        if not item.alive and robot is not None and self.state is not None and robot in self.state.positions_m:
+            self.lose(robot, "its liveliness token disappeared")
+
+    def on_message(self, item: Inbound) -> None:
         msg = item.msg
         if not isinstance(msg, RobotReport):
             return
@@ -98,12 +94,19 @@ class WorldNode(NodeLoop):
         """Wait until channel, base, required nodes and every scenario robot are alive (or the join timeout)."""
         needed = {CHANNEL, BASE, *self.opts.require}
         robots = {robot_node(j) for j in range(len(self.scn.robots))}
-        deadline = time.monotonic() + self.opts.join_timeout_s
-        self.pump_until(lambda: needed | robots <= self.alive, deadline)
-        missing_nodes = needed - self.alive
+
+        def alive() -> set[str]:
+            with self.lock:
+                return set(self.alive)
+
+        self.pump_until(lambda: needed | robots <= alive(), time.monotonic() + self.opts.join_timeout_s)
+        with self.lock:
+            self.started = True  # from here on, no more ids are handed out
+            present_nodes = set(self.alive)
+        missing_nodes = needed - present_nodes
         if missing_nodes:
             raise RuntimeError(f"nodes never came up within {self.opts.join_timeout_s:g} s: {sorted(missing_nodes)}")
-        present = sorted(node_robot(n) for n in self.alive & robots)
+        present = sorted(node_robot(n) for n in present_nodes & robots)
         if not present:
             raise RuntimeError("no robot joined the swarm")
         for j in sorted(set(range(len(self.scn.robots))) - set(present)):
@@ -113,39 +116,37 @@ class WorldNode(NodeLoop):
     def tick_deadline(self, step: int) -> float:
         return self.t0 + (step + 1) * self.period_s
 
-    def run(self) -> int:
+    def run_node(self) -> int:
         rt = self.rt
         bus = rt.open()
         rt.subscribe(rt.keys.reports)
         rt.watch_liveliness()
         bus.serve(rt.keys.claim_all, self.answer_claim)
         rt.announce()
-        self.period_s = 1.0 / self.opts.rate_hz if self.opts.rate_hz else self.scn.dt_s
-        try:
-            present = self.wait_for_swarm()
-            self.state = world.start(self.env, present)
-            rt.log.info("starting %d steps with robots %s (%s clock)", self.scn.steps, present, self.opts.clock)
-            self.t0 = time.time()
-            for k in range(self.scn.steps):
-                self.step = k
-                self.reports = {}
-                tick = world.tick(self.state, self.env)
-                if self.opts.realtime:
-                    tick = _with_wall_clock(tick, self.t0 + k * self.period_s, self.period_s)
-                rt.publish(rt.keys.tick, tick)
-                self.close_step(k)
-            rt.event("run_complete", WORLD, json.dumps({"steps": self.scn.steps}), step=self.scn.steps)
-            rt.log.info("run complete")
-            return 0
-        except Stopped:
-            return 130
-        finally:
-            rt.close()
+        present = self.wait_for_swarm()
+        self.state = world.start(self.env, present)
+        rt.log.info("starting %d steps with robots %s (%s clock)", self.scn.steps, present, self.opts.clock)
+        self.t0 = time.time()
+        for k in range(self.scn.steps):
+            self.step = k
+            self.reports = {}
+            tick = world.tick(self.state, self.env)
+            if self.opts.realtime:
+                tick = msgspec.structs.replace(tick, wall_time_s=self.t0 + k * self.period_s, period_s=self.period_s)
+            rt.publish(rt.keys.tick, tick)
+            self.close_step(k)
+        rt.event("run_complete", WORLD, json.dumps({"steps": self.scn.steps}), step=self.scn.steps)
+        rt.log.info("run complete")
+        return 0
 
     def close_step(self, k: int) -> None:
         """Collect step k's reports (lockstep: all live robots; real time: until the next tick), then advance."""
         assert self.state is not None
-        roster = lambda: set(self.state.positions_m)  # noqa: E731 - re-read: losses shrink it while waiting
+
+        def roster() -> set[int]:  # re-read: losses shrink it while waiting
+            assert self.state is not None
+            return set(self.state.positions_m)
+
         if self.opts.realtime:
             deadline_wall = self.tick_deadline(k)
             self.pump_until(lambda: False, time.monotonic() + max(0.0, deadline_wall - time.time()))
@@ -167,18 +168,10 @@ class WorldNode(NodeLoop):
             self.late = []
             self.state = world.advance(self.state, self.reports, self.env, keep_missing=True)
             return
-        deadline = time.monotonic() + self.opts.phase_timeout_s
-        if not self.pump_until(lambda: roster() <= set(self.reports), deadline):
+        if not self.pump_until(lambda: roster() <= set(self.reports), time.monotonic() + self.wait_s):
             for robot in sorted(roster() - set(self.reports)):
-                self.lose(robot, f"no report within {self.opts.phase_timeout_s:g} s")
+                self.lose(robot, f"no report within {self.wait_s:g} s")
         self.state = world.advance(self.state, self.reports, self.env)
 
 
-def _with_wall_clock(tick: Tick, wall_time_s: float, period_s: float) -> Tick:
-    return msgspec.structs.replace(tick, wall_time_s=wall_time_s, period_s=period_s)
-
-
-def main(opts: NodeOptions) -> int:
-    node = WorldNode(opts)
-    node.rt.install_signal_handlers()
-    return node.run()
+main = main_of(WorldNode)

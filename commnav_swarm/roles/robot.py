@@ -124,7 +124,10 @@ def _decentralized_control(s: RobotState, beacons: dict[int, Beacon], env: Envir
     selves = np.array([s.robot])
     pairs = nav.star_pairs(s.robot, np.array(sorted(beacons), dtype=np.intp))
     assert s.local is not None
-    t = nav.terms(q, radii, s.local.mean_m, selves, pairs, env.navigation, env.nav_world)
+    try:
+        t = nav.terms(q, radii, s.local.mean_m, selves, pairs, env.navigation, env.nav_world)
+    except nav.CollisionError:
+        return np.zeros(2)  # a beacon that overlaps this robot is faulty or forged: do not move on it
     return nav.controls(t, selves, env.navigation)[0]
 
 
