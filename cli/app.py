@@ -62,6 +62,7 @@ def sim(
     steps: StepsOpt = None,
     seed: SeedOpt = None,
     set_: SetOpt = None,
+    robots: Annotated[int | None, typer.Option("--robots", help="Number of robots (as `commnav up --robots`).")] = None,
     record: Annotated[Path | None, typer.Option("--record", help="Also write the run to this MCAP file.")] = None,
     json_out: JsonOpt = False,
 ) -> None:
@@ -71,7 +72,7 @@ def sim(
     from commnav_swarm.runs import prepare
 
     try:
-        scn, env = prepare(scenario, set_ or [], mode=mode, steps=steps, seed=seed)
+        scn, env = prepare(scenario, set_ or [], mode=mode, steps=steps, seed=seed, robots=robots)
     except ScenarioError as exc:
         fail(str(exc))
     result = summary(simulator.run(scn, env, record=record))
@@ -126,7 +127,7 @@ def up(
 
     from commnav_swarm.supervisor import Supervisor, UpOptions
 
-    if clock not in ("lockstep", "realtime"):
+    if clock not in ("lockstep", "realtime"):  # commnav_swarm.nodes.common.CLOCKS, without importing zenoh
         fail(f"--clock must be lockstep or realtime, not {clock!r}")
     if listen and connect:
         fail("--listen starts a local router and --connect uses an existing one: give one of them")
@@ -149,13 +150,13 @@ def up(
         certs=certs,
     )
     try:
-        sup = Supervisor(opts, on_progress=_progress_printer(json_out))
+        sup = Supervisor(opts, on_progress=_PROGRESS)
     except (ScenarioError, ValueError) as exc:
         fail(str(exc))
     for signum in (signals.SIGINT, signals.SIGTERM):
         signals.signal(signum, lambda *_: sup.stop.set())
     outcome = sup.run()
-    _progress_printer(json_out).close()
+    _PROGRESS.close()
     for failure in outcome.failures:
         typer.echo(f"commnav: {failure}", err=True)
     if outcome.summary is not None:
@@ -202,10 +203,6 @@ class _Progress:
 _PROGRESS = _Progress()
 
 
-def _progress_printer(_json_out: bool) -> _Progress:
-    return _PROGRESS
-
-
 def _env(name: str, help_text: str, *flags: str, **kw: Any) -> Any:
     """A `commnav node` option that can also come from the environment variable COMMNAV_<NAME> (compose)."""
     return typer.Option(*flags, envvar=f"COMMNAV_{name}", help=help_text, **kw)
@@ -248,7 +245,7 @@ def node(
     }
     if role not in (*roles, "robot"):
         fail(f"unknown role {role!r}: expected world, channel, base, robot or recorder")
-    if clock not in ("lockstep", "realtime"):
+    if clock not in ("lockstep", "realtime"):  # commnav_swarm.nodes.common.CLOCKS, without importing zenoh
         fail(f"--clock must be lockstep or realtime, not {clock!r}")
     if role == "recorder" and record is None:
         fail("the recorder needs --record PATH.mcap")

@@ -17,11 +17,11 @@ import numpy as np
 from commnav_swarm.environment import Environment
 from commnav_swarm.keys import BASE, WORLD, node_robot
 from commnav_swarm.messages import Estimate, LinkBatch, LinkDecision, Message, NodeEvent, RobotReport, Tick
+from commnav_swarm.model.channel import BASE_NODE as BASE_CODE
 from commnav_swarm.model.workspace import clearances_m
 
 KINDS = ("meas", "info", "ctrl", "beacon")
 UPLINK_KINDS = ("meas", "info")
-BASE_CODE = -1
 
 
 @dataclass

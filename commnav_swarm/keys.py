@@ -10,7 +10,7 @@
 | report/<robot>                | RobotReport    | robot         | world, recorder              |
 | event/<node>                  | NodeEvent      | any node      | recorder, supervisor         |
 | claim/<token>                 | query → robot id (JSON) | robot without --id | world (queryable)  |
-| alive/<node>                  | liveliness token | every node  | world, channel, recorder, supervisor |
+| alive/<node>                  | liveliness token | every node  | world, channel, recorder     |
 
 Nodes: ``world``, ``channel``, ``base``, ``recorder`` and robots named by their index (``0``, ``1``, ...). A packet's
 kind follows from its message type: ``meas`` (Measurement), ``info`` (LocalEstimate), ``ctrl`` (Control), ``beacon``
@@ -171,11 +171,6 @@ class Keys:
     def relative(self, key: str) -> str:
         """The part of ``key`` after ``commnav/<swarm>/``."""
         return key[len(self.prefix) + 1 :] if key.startswith(self.prefix + "/") else key
-
-    def node_of(self, key: str) -> str | None:
-        """The node a two-chunk key names (``tx/<src>``, ``rx/<dst>``, ``report/<j>``, ``event/<n>``)."""
-        parts = self.relative(key).split("/")
-        return parts[1] if len(parts) == 2 else None
 
 
 _SINGLE: dict[str, type[Message]] = {"tick": Tick, "estimate": Estimate, "links": LinkBatch}

@@ -107,7 +107,11 @@ class NetnsDeployment:
     _volumes: dict[str, Path] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        self.tag = f"{PREFIX}{os.getpid() % 10000}"
+        existing = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
+        serial = os.getpid() % 10000
+        while f"{PREFIX}{serial}-" in existing:  # a stale deployment of an earlier process with the same tag
+            serial = (serial + 1) % 10000
+        self.tag = f"{PREFIX}{serial}"
         self.bridge_ns = f"{self.tag}-sw"
         _ip("netns", "add", self.bridge_ns)
         _ip("-n", self.bridge_ns, "link", "set", "lo", "up")
@@ -231,7 +235,7 @@ def deploy(
     """Start every service of the compose file — ``robots`` instances of ``robot`` — each in its own namespace."""
     svcs = services(compose_file, {**(env or {}), "COMMNAV_ROBOTS": str(robots)})
     argv0 = entrypoint(dockerfile)
-    d = NetnsDeployment(workdir)
+    d = NetnsDeployment(workdir)  # creates only the bridge namespace, which teardown() removes
     try:
         labels = []
         for name in svcs:

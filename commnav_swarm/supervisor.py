@@ -22,7 +22,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -59,7 +59,6 @@ class UpOptions:
     phase_timeout_s: float = 10.0
     secure: bool = False  # mutual TLS on every link and per-node access control at the router
     certs: Path | None = None  # the PKI for --secure (default: a development CA made for this run)
-    extra_node_args: dict[str, list[str]] = field(default_factory=dict)  # role → extra CLI arguments
 
 
 @dataclass
@@ -161,7 +160,7 @@ class Supervisor:
         config = self.node_configs.get(identity(name)) if o.secure else o.zenoh_config
         if config:
             cmd += ["--zenoh-config", str(config)]
-        return cmd + extra + o.extra_node_args.get(role, [])
+        return cmd + extra
 
     def spawn(self, role: str, name: str, endpoint: str, extra: list[str]) -> None:
         log_path = self.logs / f"{role}{'' if name == role else '-' + name}.log"

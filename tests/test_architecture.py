@@ -1,4 +1,4 @@
-"""Layering rules that keep the house livable (ARCHITECTURE.md)."""
+"""Layering rules that keep the house livable (docs/design.md)."""
 
 from __future__ import annotations
 

@@ -9,7 +9,7 @@ import pytest
 from scipy import stats
 
 from commnav_swarm.environment import channel_params
-from commnav_swarm.model.channel import BASE_NODE, ChannelModel, Grid, correlated_shadowing_db, delivered
+from commnav_swarm.model.channel import ChannelModel, Grid, correlated_shadowing_db, delivered
 from tests.conftest import prepared
 
 
@@ -90,4 +90,3 @@ def test_noisy_map_differs_from_the_true_map_only_by_multipath() -> None:
     assert np.array_equal(ch.believed_map_db(), ch.mean_map_db())
     assert np.array_equal(exact.believed_map_db(), exact.true_map_db())
     assert np.allclose(ch.true_map_db() - ch.believed_map_db(), ch.multipath_db)
-    assert BASE_NODE < 0

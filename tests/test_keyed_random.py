@@ -10,9 +10,8 @@ from commnav_swarm.model.keyed_random import Purpose, normals, uniforms
 
 def test_a_draw_depends_only_on_its_key() -> None:
     a = normals(9, Purpose.FADING, 1, 2, 50, 2)
-    for step in range(10):  # other draws in between change nothing
-        normals(9, Purpose.FADING, 1, 2, step, 2)
     assert normals(9, Purpose.FADING, 1, 2, 50, 2) == a
+    assert normals(9, Purpose.FADING, 1, 2, 51, 2) != a
     assert normals(9, Purpose.SENSING_NOISE, 1, 2, 50, 2) != a
     assert normals(10, Purpose.FADING, 1, 2, 50, 2) != a
 

@@ -128,10 +128,6 @@ class ZenohBus:
 
         self._keep.append(self.session.liveliness().declare_subscriber(pattern, on_change, history=True))
 
-    def live_tokens(self, pattern: str, timeout_s: float = 2.0) -> list[str]:
-        replies = self.session.liveliness().get(pattern, timeout=timeout_s)
-        return [str(r.ok.key_expr) for r in replies if r.ok is not None]
-
     def serve(self, pattern: str, answer: Callable[[str, bytes], bytes | None]) -> None:
         """A queryable: ``answer(key, request_payload)`` returns the reply payload, or None to reply nothing."""
 
@@ -148,6 +144,6 @@ class ZenohBus:
         return [r.ok.payload.to_bytes() for r in self.session.get(key, payload=payload, timeout=timeout_s) if r.ok]
 
     def close(self) -> None:
-        """Undeclare everything and close the session (idempotent)."""
+        """Close the session (which undeclares its subscribers, tokens and queryables); idempotent."""
         with contextlib.suppress(zenoh.ZError):
             self.session.close()

@@ -30,9 +30,6 @@ from commnav_swarm.model.keyed_random import Purpose, field_generator, link_id, 
 BASE_NODE = -1
 """Node id of the base station in link keys; robots are 0..N−1."""
 
-MULTIPATH_MODES = ("none", "static_field", "per_packet")
-KNOWLEDGE_MODES = ("exact", "no_multipath")
-
 
 @dataclass(frozen=True, slots=True)
 class ChannelParams:

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from commnav_swarm.model.keyed_random import Purpose, normals
-from commnav_swarm.model.linalg2 import cholesky2, inv2
+from commnav_swarm.model.linalg2 import cholesky2
 
 
 @dataclass(frozen=True, slots=True)
@@ -51,11 +51,6 @@ def noise_covariance(robot_m: np.ndarray, target_m: np.ndarray, p: SensingParams
     lxi = p.lambda_ * xi
     off = c * s * (xi - lxi)
     return np.array([[c * c * xi + s * s * lxi, off], [off, s * s * xi + c * c * lxi]])
-
-
-def information_matrix(robot_m: np.ndarray, target_m: np.ndarray, p: SensingParams) -> np.ndarray:
-    """R_j⁻¹: the Fisher information one measurement adds (the quantity Σ R_j⁻¹ the swarm maximises)."""
-    return inv2(noise_covariance(robot_m, target_m, p))
 
 
 def measure(

@@ -16,7 +16,7 @@ from commnav_swarm.nodes.runtime import Inbound, Liveness, NodeRuntime, Stopped
 from commnav_swarm.runs import prepare
 from commnav_swarm.scenario import Scenario
 
-CLOCKS = ("lockstep", "realtime")
+CLOCKS = ("lockstep", "realtime")  # (the CLI spells these out to stay light to import)
 FUSE_SHARE = 0.4
 ACT_SHARE = 0.8
 """Real-time clock: fractions of the step period at which the base fuses and the robots act."""

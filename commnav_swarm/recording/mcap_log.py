@@ -2,9 +2,9 @@
 
 Layout of a file:
 
-* one channel per key (topic = the key below ``commnav/<swarm>``, e.g. ``/tick``, ``/link/0/base``), message
-  encoding ``json`` with the bytes exactly as published, schema encoding ``jsonschema`` with the message type's
-  schema (``commnav.Tick``, ...);
+* one channel per key (topic = the key below ``commnav/<swarm>``: ``/tick``, ``/tx/0``, ``/rx/base``, ``/links``,
+  …), message encoding ``json`` with the bytes exactly as published, schema encoding ``jsonschema`` with the
+  message type's schema (``commnav.Tick``, ...);
 * ``/scene``: ``foxglove.SceneUpdate`` (JSON) per step, built from the step's messages;
 * ``/metrics``: per-step figures for plots (estimation error and 2σ, connected fraction, sweet-spot error);
 * ``/_rejected``: what arrived on the swarm's keys but did not decode as that key's type — recorded for the audit

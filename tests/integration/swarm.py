@@ -14,7 +14,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions
-from commnav_swarm.messages import RejectedMessage, Tick, decode
+from commnav_swarm.messages import NodeEvent, RejectedMessage, Tick, decode
 
 
 def free_port() -> int:
@@ -61,10 +61,16 @@ class LiveSwarm:
         self.ticks: queue.SimpleQueue[int] = queue.SimpleQueue()
         self.last_step = -1
         self.client.subscribe("commnav/default/tick", lambda _k, data, _t: self._tick(data))
+        self.world_events: list[NodeEvent] = []
+        self.client.subscribe("commnav/default/event/world", lambda _k, data, _t: self._event(data))
 
     def _tick(self, data: bytes) -> None:
         with contextlib.suppress(RejectedMessage):  # tests publish garbage on this key too
             self.last_step = max(self.last_step, decode(data, Tick).step)
+
+    def _event(self, data: bytes) -> None:
+        with contextlib.suppress(RejectedMessage):
+            self.world_events.append(decode(data, NodeEvent))
 
     def wait_for_step(self, step: int, timeout_s: float = 120) -> None:
         wait_until(lambda: self.last_step >= step or self.proc.poll() is not None, timeout_s, f"step {step}")

@@ -184,16 +184,46 @@ def test_sigkill_recorder_then_recover(tmp_path: Path) -> None:
 
 
 def test_realtime_clock_records_lateness(tmp_path: Path) -> None:
-    record = tmp_path / "rt.mcap"
-    t0 = time.monotonic()
-    up = commnav("up", "--clock", "realtime", "--rate", "20", "--steps", "100", "--record", str(record), "--json")
-    assert up.returncode == 0, up.stderr[-3000:]
-    assert time.monotonic() - t0 >= 5.0  # 100 steps at 20 Hz take five seconds of wall time
-    assert summary_of(up)["steps"] == 100
-    timing = [json.loads(e.detail) for e in events(record) if e.event == "timing"]
+    """20 Hz for 5 s; a robot frozen for 0.4 s misses its deadlines, and the world records how late it was."""
+    swarm = LiveSwarm(tmp_path, "--clock", "realtime", "--rate", "20", "--steps", "100")
+    try:
+        swarm.wait_for_step(30)
+        t0 = time.monotonic()
+        victim = swarm.children()["2"]
+        os.kill(victim, signal.SIGSTOP)
+        time.sleep(0.4)  # the fault itself: eight periods without the robot
+        os.kill(victim, signal.SIGCONT)
+        code, summary, stderr = swarm.finish()
+    finally:
+        swarm.close()
+    assert code == 0, stderr[-3000:]
+    assert summary["steps"] == 100 and time.monotonic() - t0 >= 3.0  # wall-clock pacing: 70 steps at 20 Hz left
+    timing = [json.loads(e.detail) for e in events(swarm.record) if e.event == "timing"]
     assert len(timing) == 100
     assert all(isinstance(t["tick_lag_s"], float) for t in timing)
-    assert sum(t["reports_on_time"] for t in timing) > 0
+    missed = [t for t in timing if t["reports_missing"]]
+    late = [x for t in timing for x in t["late_reports_s"]]
+    assert missed and late and min(late) > 0  # the frozen robot's reports came after their tick's deadline
+    assert sum(t["reports_on_time"] for t in timing) > 0.9 * 4 * 100
+
+
+def test_a_frozen_robot_is_dropped_and_only_it(tmp_path: Path) -> None:
+    """A robot that stops answering but keeps its liveliness token (SIGSTOP) is dropped after the bounded wait;
+    the staggered waits keep every other robot in the swarm."""
+    swarm = LiveSwarm(tmp_path, "--steps", "120", "--phase-timeout", "0.5")
+    try:
+        swarm.wait_for_step(20)
+        victim = swarm.children()["1"]
+        os.kill(victim, signal.SIGSTOP)
+        wait_until(lambda: any(e.event == "robot_lost" for e in swarm.world_events), 60, "the frozen robot's loss")
+        os.kill(victim, signal.SIGCONT)  # it wakes up outside the roster and leaves
+        code, summary, stderr = swarm.finish()
+    finally:
+        swarm.close()
+    assert code == 3, stderr[-3000:]
+    assert summary["steps"] == 120 and summary["lost_robots"] == [1]
+    lost = [e for e in events(swarm.record) if e.event == "robot_lost"]
+    assert [e.node for e in lost] == ["1"] and "no report" in lost[0].detail
 
 
 def test_an_independent_client_decodes_the_documented_keys(tmp_path: Path) -> None:
@@ -205,6 +235,7 @@ def test_an_independent_client_decodes_the_documented_keys(tmp_path: Path) -> No
 
     swarm = LiveSwarm(tmp_path, "--steps", "60")
     seen: Counter[str] = Counter()
+    errors: list[str] = []
     try:
         session = zenoh.open(
             zenoh.Config.from_json5(
@@ -222,8 +253,11 @@ def test_an_independent_client_decodes_the_documented_keys(tmp_path: Path) -> No
             expr = "commnav/default/" + re.sub(r"<[^>]+>", "*", key)
 
             def on_sample(sample, key=key, kind=kind):
-                messages.decode(sample.payload.to_bytes(), kind)
-                seen[key] += 1
+                try:
+                    messages.decode(sample.payload.to_bytes(), kind)
+                    seen[key] += 1
+                except messages.RejectedMessage as exc:  # must not happen: collected and asserted below
+                    errors.append(f"{key}: {exc}")
 
             subs.append(session.declare_subscriber(expr, on_sample))
         code, _, stderr = swarm.finish()
@@ -232,3 +266,4 @@ def test_an_independent_client_decodes_the_documented_keys(tmp_path: Path) -> No
         swarm.close()
     assert code == 0, stderr[-2000:]
     assert all(seen[key] > 0 for key in ("tick", "estimate", "links", "report/<robot>", "tx/<src>", "rx/<dst>"))
+    assert errors == []
