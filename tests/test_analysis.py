@@ -146,3 +146,14 @@ def test_paper_figures_and_connectivity_rising_with_k(tmp_path: Path) -> None:
         low, high = (mean["0"] + mean["1"]) / 2, (mean["8"] + mean["16"]) / 2
         assert high > low, (fig, mean)  # connectivity rises with K (Figs. 6 and 9)
     assert time.monotonic() - t0 < 300
+
+
+def test_a_sweep_through_the_process_stack_matches_the_in_process_sweep(tmp_path: Path) -> None:
+    sweep = ["sweep", "--scenario", "fig8", "--vary", "channel.rician_k=0,16", "--runs", "1", "--steps", "40"]
+    zenoh = commnav(*sweep, "--transport", "zenoh", "--jobs", "1", "--out", str(tmp_path / "z"))
+    assert zenoh.returncode == 0, zenoh.stderr[-2000:]
+    local = commnav(*sweep, "--out", str(tmp_path / "local"))
+    assert local.returncode == 0, local.stderr[-2000:]
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "transport"} for r in rows]  # noqa: E731
+    assert strip(read_csv(tmp_path / "z" / "results.csv")) == strip(read_csv(tmp_path / "local" / "results.csv"))
+    assert {r["transport"] for r in read_csv(tmp_path / "z" / "results.csv")} == {"zenoh"}

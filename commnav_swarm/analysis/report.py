@@ -29,6 +29,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Circle
 
 from commnav_swarm.history import BASE_CODE, History, summary
+from commnav_swarm.model.linalg2 import largest_eigenvalue
 
 FIGURES = ("trajectories.png", "snr_map.png", "connectivity.png", "tracking.png")
 DPI = 110
@@ -231,7 +232,7 @@ def plot_tracking(h: History, title: str | None = None) -> plt.Figure:
     err = np.linalg.norm(h.estimate_m - h.target_m, axis=1)
     P = h.covariance_m2
     with np.errstate(invalid="ignore"):
-        largest = 0.5 * (P[:, 0, 0] + P[:, 1, 1]) + np.sqrt(0.25 * (P[:, 0, 0] - P[:, 1, 1]) ** 2 + P[:, 0, 1] ** 2)
+        largest = largest_eigenvalue(P[:, 0, 0], P[:, 0, 1], P[:, 1, 1])
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(10, 7), sharex=True, constrained_layout=True)
     top.fill_between(t, 0, 2 * np.sqrt(largest), color="tab:blue", alpha=0.25, label="2σ (largest axis)")
     top.plot(t, err, color="tab:blue", lw=1.3, label="‖x̂ − x‖")

@@ -33,3 +33,9 @@ def cholesky2(M: np.ndarray) -> np.ndarray:
     l00 = math.sqrt(a)
     l10 = b / l00
     return np.array([[l00, 0.0], [l10, math.sqrt(d - l10 * l10)]])
+
+
+def largest_eigenvalue(pxx, pxy, pyy):
+    """The larger eigenvalue of the symmetric 2×2 matrix [[pxx, pxy], [pxy, pyy]] (scalars or arrays alike): the
+    variance along a covariance ellipse's major axis."""
+    return 0.5 * (pxx + pyy) + np.sqrt(0.25 * (pxx - pyy) ** 2 + pxy * pxy)

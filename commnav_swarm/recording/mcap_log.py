@@ -47,6 +47,7 @@ from commnav_swarm.messages import (
     decode,
     json_schema,
 )
+from commnav_swarm.model.linalg2 import largest_eigenvalue
 from commnav_swarm.recording import foxglove_scene
 
 CHUNK_BYTES = 256 * 1024
@@ -238,7 +239,7 @@ class McapLog:
         est: Estimate | None = box["estimate"]
         if est is not None:
             (pxx, pxy), (_, pyy) = est.covariance_m2
-            largest = 0.5 * (pxx + pyy) + math.sqrt(0.25 * (pxx - pyy) ** 2 + pxy * pxy)
+            largest = float(largest_eigenvalue(pxx, pxy, pyy))
             self._connected += len(est.connected)
             self._possible += robots
             out.update(
