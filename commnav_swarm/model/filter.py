@@ -108,8 +108,10 @@ def _symmetric(M: np.ndarray) -> np.ndarray:
 
 
 def _psd_part(M: np.ndarray) -> np.ndarray:
+    """M's positive semi-definite part (M itself when it already is one: a 2×2 test, no eigen-decomposition)."""
     M = _symmetric(M)
-    eigval, eigvec = np.linalg.eigh(M)
-    if eigval[0] >= 0.0:
+    (a, b), (_, d) = M.tolist()
+    if a >= 0.0 and d >= 0.0 and a * d >= b * b:
         return M
+    eigval, eigvec = np.linalg.eigh(M)
     return (eigvec * np.clip(eigval, 0.0, None)) @ eigvec.T

@@ -21,7 +21,7 @@ from enum import IntEnum
 
 import numpy as np
 
-_TWO_POW_53 = 9007199254740992.0
+_INV_TWO_POW_53 = 1.0 / 9007199254740992.0  # 2**-53: a 53-bit integer → [0, 1)
 _KEY = struct.Struct("<6q")
 _U64X8 = struct.Struct("<8Q")
 
@@ -42,10 +42,11 @@ def uniforms(seed: int, purpose: Purpose, a: int, b: int, step: int, n: int) -> 
     out: list[float] = []
     block = 0
     while len(out) < n:
-        digest = hashlib.blake2b(_KEY.pack(seed, int(purpose), a, b, step, block), digest_size=64).digest()
-        out.extend((w >> 11) / _TWO_POW_53 for w in _U64X8.unpack(digest))
+        digest = hashlib.blake2b(_KEY.pack(seed, purpose, a, b, step, block), digest_size=64).digest()
+        out.extend([(w >> 11) * _INV_TWO_POW_53 for w in _U64X8.unpack(digest)])
         block += 1
-    return out[:n]
+    del out[n:]
+    return out
 
 
 def normals(seed: int, purpose: Purpose, a: int, b: int, step: int, n: int) -> list[float]:
