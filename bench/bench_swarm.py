@@ -31,20 +31,26 @@ from commnav_swarm.supervisor import free_tcp_port
 
 CENTRALIZED_HOPS = 6  # tick → robots → proxy → base → proxy → robots → world (report)
 
-PONG = textwrap.dedent("""
+SERVE_UNTIL_SIGTERM = """
+print("READY", flush=True)
+stop = threading.Event()
+signal.signal(signal.SIGTERM, lambda *_: stop.set())
+while not stop.wait(0.2):
+    pass
+bus.close()
+"""
+
+PONG = (
+    textwrap.dedent("""
     import sys, threading, signal
     from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions
     mode, endpoint = sys.argv[1], sys.argv[2]
     opts = ZenohOptions(listen=(endpoint,), mode="peer") if mode == "listen" else ZenohOptions(connect=(endpoint,))
     bus = ZenohBus.open(opts)
     bus.subscribe("bench/ping", lambda _k, data, _t: bus.publish_bytes("bench/pong", data))
-    print("READY", flush=True)
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    while not stop.wait(0.2):
-        pass
-    bus.close()
 """)
+    + SERVE_UNTIL_SIGTERM
+)
 
 PING = textwrap.dedent("""
     import sys, json, threading, time
@@ -68,17 +74,14 @@ PING = textwrap.dedent("""
     print(json.dumps(rtts))
 """)
 
-ROUTER = textwrap.dedent("""
+ROUTER = (
+    textwrap.dedent("""
     import sys, threading, signal
     from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions
     bus = ZenohBus.open(ZenohOptions(listen=(sys.argv[1],), mode="router"))
-    print("READY", flush=True)
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    while not stop.wait(0.2):
-        pass
-    bus.close()
 """)
+    + SERVE_UNTIL_SIGTERM
+)
 
 
 def spawn(code: str, *args: str) -> subprocess.Popen[str]:

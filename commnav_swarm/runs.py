@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import msgspec
 
@@ -78,13 +79,10 @@ def prepare(
     source: str | Path = scenario_mod.DEFAULT_PRESET,
     overrides: list[str] | tuple[str, ...] = (),
     *,
-    mode: str | None = None,
-    steps: int | None = None,
-    seed: int | None = None,
-    robots: int | None = None,
     disc_cache: Path | None = None,
+    **options: Any,
 ) -> tuple[Scenario, Environment]:
-    """:func:`resolve`, then derive the environment (maps, safe disc — taken from ``disc_cache`` if that file was
-    written for this exact scenario)."""
-    s = resolve(source, overrides, mode=mode, steps=steps, seed=seed, robots=robots)
+    """:func:`resolve` (same ``options``), then derive the environment (maps, safe disc — taken from ``disc_cache``
+    if that file was written for this exact scenario)."""
+    s = resolve(source, overrides, **options)
     return s, Environment.build(s, load_disc(s, disc_cache))

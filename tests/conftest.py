@@ -10,6 +10,21 @@ from commnav_swarm.environment import Environment
 from commnav_swarm.runs import prepare
 from commnav_swarm.scenario import Scenario
 
+SUMMARY_KEYS = {
+    "scenario",
+    "mode",
+    "seed",
+    "steps",
+    "robots",
+    "sweet_spot_radius_m",
+    "final",
+    "connected_fraction",
+    "min_clearance_m",
+    "rmse_m",
+    "history_sha256",
+}
+"""The keys every run summary has (``commnav sim --json``, ``commnav up --json``, ``summary.json``)."""
+
 
 @functools.lru_cache(maxsize=64)
 def prepared(source: str, *overrides: str) -> tuple[Scenario, Environment]:

@@ -15,22 +15,9 @@ import pytest
 
 from commnav_swarm import sim
 from commnav_swarm.analysis.report import FIGURES, write_report
-from tests.conftest import prepared
+from tests.conftest import SUMMARY_KEYS, prepared
 from tests.integration.swarm import wait_until
 
-SIM_KEYS = {
-    "scenario",
-    "mode",
-    "seed",
-    "steps",
-    "robots",
-    "sweet_spot_radius_m",
-    "final",
-    "connected_fraction",
-    "min_clearance_m",
-    "rmse_m",
-    "history_sha256",
-}
 CSV_COLUMNS = ["scenario", "mode", "run", "seed", "robot", "connected_fraction", "final_sweet_spot_error_m", "rmse_m"]
 
 
@@ -58,7 +45,7 @@ def test_report_of_a_recording_and_of_the_in_process_history_agree(tmp_path: Pat
     assert proc.returncode == 0, proc.stderr
     from_mcap = json.loads((tmp_path / "from_mcap" / "summary.json").read_text())
     assert from_mcap == json.loads(json.dumps(from_history))
-    assert from_mcap.keys() >= SIM_KEYS
+    assert from_mcap.keys() >= SUMMARY_KEYS
     drops = from_mcap["dropped_packets"]
     assert set(drops) == {str(j) for j in range(4)}
     dropped_uplinks = sum(n for robot in drops.values() for link, n in robot.items() if link.endswith("->base"))

@@ -7,20 +7,8 @@ import subprocess
 import sys
 
 from commnav_swarm import __version__
+from tests.conftest import SUMMARY_KEYS
 
-REQUIRED = {
-    "scenario",
-    "mode",
-    "seed",
-    "steps",
-    "robots",
-    "sweet_spot_radius_m",
-    "final",
-    "connected_fraction",
-    "min_clearance_m",
-    "rmse_m",
-    "history_sha256",
-}
 FINAL = {"sweet_spot_error_m", "positions_m", "target_m", "estimate_m"}
 
 
@@ -39,7 +27,7 @@ def test_sim_json_prints_exactly_one_object_with_the_contract_keys() -> None:
     proc = commnav("sim", "--scenario", "fig8", "--steps", "30", "--seed", "4", "--json")
     assert proc.returncode == 0, proc.stderr
     summary = json.loads(proc.stdout)  # the whole stdout is one JSON document
-    assert summary.keys() >= REQUIRED and summary["final"].keys() >= FINAL
+    assert summary.keys() >= SUMMARY_KEYS and summary["final"].keys() >= FINAL
     assert (summary["scenario"], summary["mode"], summary["seed"], summary["steps"]) == (
         "fig8",
         "decentralized",

@@ -10,24 +10,19 @@ period with whatever has arrived; later packets are dropped and their lateness i
 from __future__ import annotations
 
 from commnav_swarm.keys import BASE, WORLD
-from commnav_swarm.messages import Inbox, Tick
-from commnav_swarm.nodes.common import FUSE_SHARE, NodeLoop, NodeOptions, main_of
+from commnav_swarm.messages import Tick
+from commnav_swarm.nodes.common import FUSE_SHARE, InboxNode, NodeOptions, main_of
 from commnav_swarm.nodes.inbox import InboxBuffer
-from commnav_swarm.nodes.runtime import Inbound
 from commnav_swarm.packet import outbox
 from commnav_swarm.roles import base
 
 
-class BaseNode(NodeLoop):
+class BaseNode(InboxNode):
     role = "base"
 
     def __init__(self, opts: NodeOptions) -> None:
         super().__init__(opts, BASE)
         self.inbox = InboxBuffer(self, BASE, FUSE_SHARE)
-
-    def on_message(self, item: Inbound) -> None:
-        if isinstance(item.msg, Inbox):
-            self.inbox.take(item, item.msg)
 
     def run_node(self) -> int:
         rt = self.rt

@@ -11,7 +11,8 @@ from pathlib import Path
 from commnav_swarm.bus.zenoh_bus import ZenohOptions
 from commnav_swarm.environment import Environment
 from commnav_swarm.keys import WORLD, Keys
-from commnav_swarm.messages import Tick
+from commnav_swarm.messages import Inbox, Tick
+from commnav_swarm.nodes.inbox import InboxBuffer
 from commnav_swarm.nodes.runtime import Inbound, Liveness, NodeRuntime, Stopped
 from commnav_swarm.runs import prepare
 from commnav_swarm.scenario import Scenario
@@ -196,6 +197,16 @@ class NodeLoop:
 
     def run_node(self) -> int:  # pragma: no cover - every node overrides it
         raise NotImplementedError
+
+
+class InboxNode(NodeLoop):
+    """A node that receives the proxy's Inboxes (the base and the robots) into ``self.inbox``."""
+
+    inbox: InboxBuffer
+
+    def on_message(self, item: Inbound) -> None:
+        if isinstance(item.msg, Inbox):
+            self.inbox.take(item, item.msg)
 
 
 def main_of(node_class: type[NodeLoop]) -> Callable[[NodeOptions], int]:

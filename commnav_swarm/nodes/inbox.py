@@ -9,7 +9,7 @@ from commnav_swarm.nodes.runtime import Inbound
 from commnav_swarm.packet import Packet
 from commnav_swarm.roles import channel
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # common imports this module
     from commnav_swarm.nodes.common import NodeLoop
 
 

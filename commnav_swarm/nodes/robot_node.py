@@ -13,15 +13,15 @@ import json
 import uuid
 
 from commnav_swarm.keys import WORLD, robot_node
-from commnav_swarm.messages import Inbox, Tick
-from commnav_swarm.nodes.common import ACT_SHARE, NodeLoop, NodeOptions
+from commnav_swarm.messages import Tick
+from commnav_swarm.nodes.common import ACT_SHARE, InboxNode, NodeOptions
 from commnav_swarm.nodes.inbox import InboxBuffer
-from commnav_swarm.nodes.runtime import Inbound, Stopped
+from commnav_swarm.nodes.runtime import Stopped
 from commnav_swarm.packet import outbox
 from commnav_swarm.roles import robot
 
 
-class RobotNode(NodeLoop):
+class RobotNode(InboxNode):
     role = "robot"
 
     def __init__(self, opts: NodeOptions, robot_id: int | None) -> None:
@@ -42,10 +42,6 @@ class RobotNode(NodeLoop):
                 raise RuntimeError(f"the world refused an id: {answer.get('error')}")
             if self.rt.stop.wait(0.2):  # no world yet: it answers as soon as it is up
                 raise Stopped
-
-    def on_message(self, item: Inbound) -> None:
-        if isinstance(item.msg, Inbox):
-            self.inbox.take(item, item.msg)
 
     def run_node(self) -> int:
         rt = self.rt
