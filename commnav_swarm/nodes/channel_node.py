@@ -26,12 +26,12 @@ class ChannelNode(NodeLoop):
 
     def __init__(self, opts: NodeOptions) -> None:
         super().__init__(opts, CHANNEL)
-        self.alive: set[str] = set()
+        self.gone: set[str] = set()  # nodes whose liveliness token was withdrawn (and has not come back)
         self.outboxes: dict[tuple[int, str], Outbox] = {}  # (step, sender)
         self.routed: set[tuple[int, str]] = set()  # (step, phase) already routed
 
     def on_liveness(self, item: Liveness) -> None:
-        (self.alive.add if item.alive else self.alive.discard)(item.node)
+        (self.gone.discard if item.alive else self.gone.add)(item.node)
 
     def on_message(self, item: Inbound) -> None:
         msg = item.msg
@@ -69,8 +69,10 @@ class ChannelNode(NodeLoop):
             )
 
     def collect(self, k: int, phase: str, senders: set[str]) -> list[Outbox]:
-        """Wait (bounded) for the outboxes of every sender still alive, then take exactly those senders' ones."""
-        self.wait_phase(lambda: all((k, s) in self.outboxes for s in senders & self.alive), f"routing {phase}")
+        """Wait (bounded) for the outboxes of every sender not known to be gone, then take exactly those senders'
+        ones. "Not gone" rather than "seen alive": the tick's roster says who takes part, and this node may learn of
+        a token after the first tick (liveliness reaches each node on its own schedule)."""
+        self.wait_phase(lambda: all((k, s) in self.outboxes for s in senders - self.gone), f"routing {phase}")
         self.routed.add((k, phase))
         return [self.outboxes.pop((k, s)) for s in sorted(senders) if (k, s) in self.outboxes]
 

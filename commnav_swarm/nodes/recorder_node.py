@@ -3,13 +3,18 @@
 Subscribes: ``commnav/<swarm>/**`` (raw bytes; validity is decided by :class:`McapLog`), liveliness ``alive/*``.
 Publishes: ``event/recorder`` (its final counts).
 
-It stops when the world has announced ``run_complete`` and every node it saw alive has said ``stopped`` (or left),
-or after a grace period; on SIGINT/SIGTERM it finishes the file at once. Either way the file is complete: summary,
-index and footer are written by :meth:`McapLog.close`.
+It stops when the world has announced ``run_complete`` and every node it saw alive has either said ``stopped`` *and*
+every message that node reported publishing has arrived, or left without a word (killed) a moment ago. Counting
+matters because a node's liveliness token is withdrawn at control priority and can overtake its last data messages,
+so "token gone" alone does not mean "everything it sent is in". After a grace period it stops anyway, names what is
+missing, and exits with MISSING_EXIT so that ``commnav up`` reports an incomplete recording instead of a quietly
+wrong summary. On SIGINT/SIGTERM it finishes the file at once. Either way the file is complete: summary, index and
+footer are written by :meth:`McapLog.close`.
 """
 
 from __future__ import annotations
 
+import json
 import queue
 import time
 from pathlib import Path
@@ -21,6 +26,10 @@ from commnav_swarm.nodes.runtime import NodeRuntime
 from commnav_swarm.recording.mcap_log import McapLog
 
 GRACE_S = 10.0
+"""How long after ``run_complete`` the recorder waits for nodes that have not stopped or whose messages are missing."""
+LEFT_GRACE_S = 1.0
+"""How long the ``stopped`` event of a node whose token is gone may trail the token's withdrawal."""
+MISSING_EXIT = 4
 
 
 class RecorderNode:
@@ -33,7 +42,8 @@ class RecorderNode:
         self.samples: queue.SimpleQueue[tuple[str, bytes, int | None] | tuple[str, bool]] = queue.SimpleQueue()
         self.seen_alive: set[str] = set()
         self.alive: set[str] = set()
-        self.stopped: set[str] = set()
+        self.gone_at: dict[str, float] = {}  # node → when its token was withdrawn
+        self.published: dict[str, int] = {}  # node → messages it reported publishing in its ``stopped`` event
         self.complete_at: float | None = None
 
     def on_sample(self, key: str, payload: bytes, publish_ns: int | None) -> None:
@@ -53,13 +63,30 @@ class RecorderNode:
         if event.event == "run_complete" and event.sender == WORLD:
             self.complete_at = time.monotonic()
         elif event.event == "stopped":
-            self.stopped.add(event.sender)
+            try:
+                self.published[event.sender] = int(json.loads(event.detail)["published"])
+            except (ValueError, KeyError, TypeError):
+                self.published[event.sender] = 0  # a stop report without a count: nothing more to wait for
 
-    def finished(self) -> bool:
+    def missing(self, log: McapLog) -> dict[str, int]:
+        """Node → how many of the messages it reported publishing have not arrived (nodes that stopped)."""
+        short = {node: n - log.received_from[node] for node, n in self.published.items() if node != RECORDER}
+        return {node: n for node, n in short.items() if n > 0}
+
+    def waiting_for(self, log: McapLog) -> set[str]:
+        """The nodes the recording is not complete without: alive, or stopped with messages still on the way, or
+        gone a moment ago without their ``stopped`` event."""
+        now = time.monotonic()
+        waiting = set(self.missing(log))
+        for node in self.seen_alive - {RECORDER} - set(self.published):
+            if node in self.alive or now - self.gone_at.get(node, now) < LEFT_GRACE_S:
+                waiting.add(node)
+        return waiting
+
+    def finished(self, log: McapLog) -> bool:
         if self.complete_at is None:
             return False
-        waiting = (self.seen_alive - {RECORDER}) - self.stopped
-        return not (waiting & self.alive) or time.monotonic() - self.complete_at > GRACE_S
+        return not self.waiting_for(log) or time.monotonic() - self.complete_at > GRACE_S
 
     def run(self) -> int:
         rt = self.rt
@@ -72,7 +99,7 @@ class RecorderNode:
         rt.announce()
         rt.log.info("recording to %s", path)
         try:
-            while not rt.stop.is_set() and not self.finished():
+            while not rt.stop.is_set() and not self.finished(log):
                 rt.heartbeat.beat()
                 try:
                     item = self.samples.get(timeout=0.2)
@@ -84,11 +111,21 @@ class RecorderNode:
                     (self.alive.add if alive else self.alive.discard)(node)
                     if alive:
                         self.seen_alive.add(node)
+                        self.gone_at.pop(node, None)
+                    else:
+                        self.gone_at[node] = time.monotonic()
                     continue
                 key, payload, publish_ns = item
                 if log.write(key, payload, publish_ns):  # only valid messages can end the recording
                     self.note(key, payload)
             self.drain(log)
+            missing = self.missing(log) if not rt.stop.is_set() else {}
+            if missing:
+                rt.log.warning(
+                    "the recording is incomplete: %s never arrived",
+                    ", ".join(f"{n} message(s) from {node}" for node, n in sorted(missing.items())),
+                )
+                return MISSING_EXIT
             return 0
         finally:
             log.close()

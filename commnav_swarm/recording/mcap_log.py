@@ -110,6 +110,7 @@ class McapLog:
         self._sequence: Counter[int] = Counter()
         self.counts: Counter[str] = Counter()  # messages written per topic
         self.rejected: Counter[str] = Counter()
+        self.received_from: Counter[str] = Counter()  # valid messages per sender (the recorder checks completeness)
         self._writer.add_metadata(
             METADATA_NAME,
             {
@@ -178,6 +179,7 @@ class McapLog:
             channel = self._channel(topic, SCHEMA_PREFIX + expected.__name__, json_schema(expected))
         self._write(channel, msg.step * self.dt_ns, publish_ns, bytes(payload))
         self.counts[topic] += 1
+        self.received_from[msg.sender] += 1
         self._collect_scene(msg)
         self.maybe_flush()
         return True
