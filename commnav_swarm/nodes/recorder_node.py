@@ -52,6 +52,20 @@ class RecorderNode:
     def on_liveliness(self, key: str, alive: bool) -> None:
         self.samples.put((key.rsplit("/", 1)[-1], alive))
 
+    def on_token(self, node: str, alive: bool) -> None:
+        """A node's liveliness token appeared or was withdrawn."""
+        (self.alive.add if alive else self.alive.discard)(node)
+        if alive:
+            self.seen_alive.add(node)
+            self.gone_at.pop(node, None)
+        else:
+            self.gone_at[node] = time.monotonic()
+
+    def record(self, log: McapLog, key: str, payload: bytes, publish_ns: int | None = None) -> None:
+        """Write one sample; valid lifecycle events also move the recording towards its end."""
+        if log.write(key, payload, publish_ns):  # only valid messages can end the recording
+            self.note(key, payload)
+
     def note(self, key: str, payload: bytes) -> None:
         """Track lifecycle events (run_complete, stopped) from what is being recorded."""
         if not key.startswith(self.rt.keys.prefix + "/event/"):
@@ -73,10 +87,10 @@ class RecorderNode:
         short = {node: n - log.received_from[node] for node, n in self.published.items() if node != RECORDER}
         return {node: n for node, n in short.items() if n > 0}
 
-    def waiting_for(self, log: McapLog) -> set[str]:
-        """The nodes the recording is not complete without: alive, or stopped with messages still on the way, or
-        gone a moment ago without their ``stopped`` event."""
-        now = time.monotonic()
+    def waiting_for(self, log: McapLog, now: float | None = None) -> set[str]:
+        """The nodes the recording is not complete without (as of monotonic time ``now``): alive, or stopped with
+        messages still on the way, or gone less than LEFT_GRACE_S ago without their ``stopped`` event."""
+        now = time.monotonic() if now is None else now
         waiting = set(self.missing(log))
         for node in self.seen_alive - {RECORDER} - set(self.published):
             if node in self.alive or now - self.gone_at.get(node, now) < LEFT_GRACE_S:
@@ -107,17 +121,9 @@ class RecorderNode:
                     log.maybe_flush()
                     continue
                 if len(item) == 2:
-                    node, alive = item
-                    (self.alive.add if alive else self.alive.discard)(node)
-                    if alive:
-                        self.seen_alive.add(node)
-                        self.gone_at.pop(node, None)
-                    else:
-                        self.gone_at[node] = time.monotonic()
-                    continue
-                key, payload, publish_ns = item
-                if log.write(key, payload, publish_ns):  # only valid messages can end the recording
-                    self.note(key, payload)
+                    self.on_token(*item)
+                else:
+                    self.record(log, *item)
             self.drain(log)
             missing = self.missing(log) if not rt.stop.is_set() else {}
             if missing:
@@ -142,7 +148,7 @@ class RecorderNode:
             except queue.Empty:
                 return
             if len(item) == 3:
-                log.write(*item)
+                self.record(log, *item)
 
 
 def main(opts: NodeOptions) -> int:
