@@ -2,11 +2,11 @@
 
 Facts this module is built on (verified on zenoh-python 1.10 here): sessions are opened only in the process that uses
 them (never fork afterwards); a client waits for a router that starts later only with ``connect/timeout_ms = -1``;
-multicast scouting is disabled and endpoints are explicit; every publisher uses congestion control BLOCK, because the
-default DROP loses messages under load (and puts go on declared key expressions, see ``publish_bytes``); callback
-subscribers run on their own threads, so everything is handed to the
-owning node through a thread-safe queue, and sessions are always closed (an open callback thread keeps the
-interpreter alive).
+multicast scouting is disabled and endpoints are explicit; shared memory is off unless a config file turns it on
+(see SHARED_MEMORY); every publisher uses congestion control BLOCK, because the default DROP loses messages under
+load (and puts go on declared key expressions, see ``publish_bytes``); callback subscribers run on their own
+threads, so everything is handed to the owning node through a thread-safe queue, and sessions are always closed (an
+open callback thread keeps the interpreter alive).
 """
 
 from __future__ import annotations
@@ -24,6 +24,10 @@ import zenoh
 from commnav_swarm.messages import Message, encode
 
 DEFAULT_PORT = 7447
+SHARED_MEMORY = "transport/shared_memory"
+"""Off by default: zenoh 1.10 copies every message over 3 KB into a 16 MB shared-memory pool of its publisher and
+maps each pool into every receiver on the host, which took the busiest nodes from ~70 MB to 110–130 MB RSS at 32
+robots, for messages of a few KB that gain nothing from it (and that cross hosts in real deployments anyway)."""
 CONNECT_ATTEMPT_MS = 1000
 
 
@@ -50,6 +54,8 @@ def build_config(opts: ZenohOptions) -> zenoh.Config:
         cfg.insert_json5("connect/timeout_ms", json.dumps(CONNECT_ATTEMPT_MS))
     if opts.listen:
         cfg.insert_json5("listen/endpoints", json.dumps(list(opts.listen)))
+    if cfg.get_json(SHARED_MEMORY) == zenoh.Config().get_json(SHARED_MEMORY):  # unless the user's file chose
+        cfg.insert_json5(SHARED_MEMORY + "/enabled", "false")
     cfg.insert_json5("scouting/multicast/enabled", "false")
     cfg.insert_json5("scouting/gossip/enabled", "false")
     if opts.mode == "router":
