@@ -120,6 +120,14 @@ def up(
     certs: Annotated[
         Path | None, typer.Option("--certs", help="--secure: certificates from make-certs.sh (default: new dev CA).")
     ] = None,
+    foxglove: Annotated[
+        str | None,
+        typer.Option(
+            "--foxglove",
+            metavar="[HOST:]PORT",
+            help="Serve a live Foxglove view (WebSocket) of the run, e.g. 8765; needs the [foxglove] extra.",
+        ),
+    ] = None,
     json_out: JsonOpt = False,
 ) -> None:
     """Run the swarm as separate processes over Zenoh, record it to MCAP, print the summary."""
@@ -148,9 +156,10 @@ def up(
         phase_timeout_s=phase_timeout,
         secure=secure,
         certs=certs,
+        foxglove=foxglove,
     )
     try:
-        sup = Supervisor(opts, on_progress=_PROGRESS)
+        sup = Supervisor(opts, on_progress=_PROGRESS, on_notice=lambda text: typer.echo(text, err=True))
     except (ScenarioError, ValueError) as exc:
         fail(str(exc))
     for signum in (signals.SIGINT, signals.SIGTERM):

@@ -13,6 +13,7 @@ interrupted (every child is stopped and the MCAP file is finished).
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import os
 import queue
 import signal
@@ -31,6 +32,7 @@ from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions
 from commnav_swarm.environment import Environment, save_disc
 from commnav_swarm.health import Heartbeat
 from commnav_swarm.keys import BASE, CHANNEL, RECORDER, WORLD, Keys, robot_node
+from commnav_swarm.live_view import LiveView, LiveViewUnavailable
 from commnav_swarm.messages import Estimate, NodeEvent, RejectedMessage, Tick, decode
 from commnav_swarm.runs import resolve
 from commnav_swarm.security import identity, make_certs, write_profile
@@ -59,6 +61,7 @@ class UpOptions:
     phase_timeout_s: float = 10.0
     secure: bool = False  # mutual TLS on every link and per-node access control at the router
     certs: Path | None = None  # the PKI for --secure (default: a development CA made for this run)
+    foxglove: str | None = None  # "[HOST:]PORT": serve a live Foxglove view of the run (commnav_swarm.live_view)
 
 
 @dataclass
@@ -110,12 +113,33 @@ def last_lines(path: Path, n: int = 3) -> str:
     return " | ".join(lines[-n:])
 
 
+def parse_live_address(spec: str) -> tuple[str, int]:
+    """``PORT`` or ``HOST:PORT`` (port 0: any free one) → (host, port); loopback unless a host is given."""
+    host, _, port = spec.rpartition(":")
+    try:
+        number = int(port)
+    except ValueError:
+        raise ValueError(f"--foxglove must be PORT or HOST:PORT, not {spec!r}") from None
+    if not 0 <= number <= 65535:
+        raise ValueError(f"--foxglove port must be 0..65535, not {number}")
+    return host or "127.0.0.1", number
+
+
 class Supervisor:
     """Runs one swarm (see the module docstring)."""
 
-    def __init__(self, opts: UpOptions, on_progress: Callable[[dict[str, Any]], None] | None = None) -> None:
+    def __init__(
+        self,
+        opts: UpOptions,
+        on_progress: Callable[[dict[str, Any]], None] | None = None,
+        on_notice: Callable[[str], None] | None = None,
+    ) -> None:
         self.opts = opts
         self.on_progress = on_progress or (lambda _: None)
+        self.on_notice = on_notice or (lambda _: None)
+        self.live_address = parse_live_address(opts.foxglove) if opts.foxglove is not None else None
+        if self.live_address is not None and importlib.util.find_spec("foxglove") is None:
+            raise ValueError("--foxglove needs the foxglove-sdk package: pip install 'commnav-swarm[foxglove]'")
         self.scn = resolve(
             opts.scenario, list(opts.overrides), mode=opts.mode, steps=opts.steps, seed=opts.seed, robots=opts.robots
         )
@@ -131,6 +155,7 @@ class Supervisor:
         self.router: ZenohBus | None = None
         self.monitor: ZenohBus | None = None
         self.node_configs: dict[str, Path] = {}
+        self.live: LiveView | None = None
 
     # --- processes ---------------------------------------------------------------------------------------------
 
@@ -234,6 +259,10 @@ class Supervisor:
             (self.keys.prefix + "/event/*", NodeEvent),
         ):
             self.monitor.subscribe(key, lambda _k, data, _t, kind=kind: self._observe(data, kind))
+        if self.live_address is not None:
+            self.live = LiveView(self.env, self.keys, *self.live_address)
+            self.live.attach(self.monitor)
+            self.on_notice(f"Foxglove live view: {self.live.url} (Open connection → Foxglove WebSocket)")
 
     def _observe(self, data: bytes, kind: type) -> None:
         with contextlib.suppress(RejectedMessage):  # the nodes count garbage; the display just ignores it
@@ -244,6 +273,8 @@ class Supervisor:
             self.monitor.close()
         if self.router is not None:
             self.router.close()
+        if self.live is not None:  # after the sessions: no sample arrives while it shows the last step
+            self.live.close()
 
     # --- the run -----------------------------------------------------------------------------------------------
 
@@ -266,6 +297,9 @@ class Supervisor:
         try:
             self.open_sessions(self.opts.listen or endpoint)
             interrupted = not self.supervise()
+        except LiveViewUnavailable as exc:
+            self.failures.append(str(exc))
+            interrupted = True
         finally:
             self.terminate_all()
             self.close_sessions()

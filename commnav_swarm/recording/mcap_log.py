@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import base64
 import json
-import math
 import time
 from collections import Counter
 from pathlib import Path
@@ -36,19 +35,9 @@ from commnav_swarm import scenario as scenario_mod
 from commnav_swarm.environment import Environment
 from commnav_swarm.history import History, HistoryBuilder
 from commnav_swarm.keys import Keys
-from commnav_swarm.messages import (
-    MESSAGE_TYPES,
-    Estimate,
-    LinkBatch,
-    NodeEvent,
-    RejectedMessage,
-    RobotReport,
-    Tick,
-    decode,
-    json_schema,
-)
-from commnav_swarm.model.linalg2 import largest_eigenvalue
+from commnav_swarm.messages import MESSAGE_TYPES, NodeEvent, RejectedMessage, Tick, decode, json_schema
 from commnav_swarm.recording import foxglove_scene
+from commnav_swarm.recording.per_step import METRICS_SCHEMA, METRICS_SCHEMA_NAME, StepAssembler, StepView
 
 CHUNK_BYTES = 256 * 1024
 FLUSH_EVERY_S = 0.5
@@ -69,26 +58,6 @@ _REJECTED_SCHEMA = {
         "detail": {"type": "string"},
         "size": {"type": "integer"},
         "head_b64": {"type": "string"},
-    },
-}
-_NUMBER = {"type": "number"}
-_METRICS_SCHEMA = {
-    "title": "commnav.Metrics",
-    "description": "per-step figures derived from the recorded messages, for plotting",
-    "type": "object",
-    "properties": {
-        name: _NUMBER
-        for name in (
-            "step",
-            "t_s",
-            "robots_alive",
-            "mean_sweet_spot_error_m",
-            "max_sweet_spot_error_m",
-            "estimation_error_m",
-            "estimation_2sigma_m",
-            "connected_fraction",
-            "connected_fraction_so_far",
-        )
     },
 }
 TYPES_BY_SCHEMA = {SCHEMA_PREFIX + t.__name__: t for t in MESSAGE_TYPES}
@@ -124,10 +93,9 @@ class McapLog:
         )
         self._scene = self._channel(SCENE_TOPIC, foxglove_scene.SCHEMA_NAME, foxglove_scene.SCHEMA)
         self._rejected = self._channel(REJECTED_TOPIC, "commnav.Rejected", _REJECTED_SCHEMA)
-        self._metrics = self._channel(METRICS_TOPIC, "commnav.Metrics", _METRICS_SCHEMA)
-        self._connected = self._possible = 0
+        self._metrics = self._channel(METRICS_TOPIC, METRICS_SCHEMA_NAME, METRICS_SCHEMA)
+        self._steps = StepAssembler(env)
         self._write(self._scene, 0, 0, json.dumps(foxglove_scene.static_scene(env, 0)).encode())
-        self._step_msgs: dict[int, dict[str, Any]] = {}
         self._last_tick = -1
         self._writer.flush()
         self._last_flush = time.monotonic()
@@ -180,7 +148,8 @@ class McapLog:
         self._write(channel, msg.step * self.dt_ns, publish_ns, bytes(payload))
         self.counts[topic] += 1
         self.received_from[msg.sender] += 1
-        self._collect_scene(msg)
+        for view in self._steps.add(msg):
+            self._write_view(view)
         self.maybe_flush()
         return True
 
@@ -197,62 +166,12 @@ class McapLog:
             return "unexpected_step", f"step {msg.step} while the run is at step {self._last_tick}"
         return None
 
-    def _collect_scene(self, msg: Any) -> None:
-        """Keep what the scene of a step needs; emit the scene of step k once tick k + 1 is in."""
-        if isinstance(msg, Tick | Estimate | RobotReport | LinkBatch):
-            box = self._step_msgs.setdefault(msg.step, {"tick": None, "estimate": None, "reports": [], "links": []})
-            if isinstance(msg, Tick):
-                box["tick"] = msg
-                for old in sorted(k for k in self._step_msgs if k < msg.step):
-                    self._emit_scene(old)
-            elif isinstance(msg, Estimate):
-                box["estimate"] = msg
-            elif isinstance(msg, RobotReport):
-                box["reports"].append(msg)
-            else:
-                box["links"].extend(msg.decisions)
-
-    def _emit_scene(self, step: int) -> None:
-        box = self._step_msgs.pop(step)
-        if box["tick"] is None:
-            return
-        ns = step * self.dt_ns
-        scene = foxglove_scene.step_scene(self.env, ns, box["tick"], box["estimate"], box["reports"], box["links"])
-        self._write(self._scene, ns, ns, json.dumps(scene).encode())
+    def _write_view(self, view: StepView) -> None:
+        """The scene and the figures of one finished step."""
+        self._write(self._scene, view.log_ns, view.log_ns, json.dumps(view.scene).encode())
         self.counts[SCENE_TOPIC] += 1
-        self._write(self._metrics, ns, ns, json.dumps(self._step_metrics(box)).encode())
+        self._write(self._metrics, view.log_ns, view.log_ns, json.dumps(view.metrics).encode())
         self.counts[METRICS_TOPIC] += 1
-
-    def _step_metrics(self, box: dict[str, Any]) -> dict[str, Any]:
-        """Plottable figures of one step (for Foxglove's Plot panel): estimation error and its 2σ, connectivity,
-        sweet-spot error."""
-        tick: Tick = box["tick"]
-        tx, ty = tick.target_m
-        r_s = self.env.scenario.sensing.sweet_spot_radius_m
-        sweet = [abs(math.hypot(x - tx, y - ty) - r_s) for x, y in tick.positions_m]
-        robots = max(len(tick.robots), 1)
-        out: dict[str, Any] = {
-            "step": tick.step,
-            "t_s": tick.t_s,
-            "robots_alive": len(tick.robots),
-            "mean_sweet_spot_error_m": sum(sweet) / len(sweet) if sweet else 0.0,
-            "max_sweet_spot_error_m": max(sweet, default=0.0),
-        }
-        est: Estimate | None = box["estimate"]
-        if est is not None:
-            (pxx, pxy), (_, pyy) = est.covariance_m2
-            largest = float(largest_eigenvalue(pxx, pxy, pyy))
-            self._connected += len(est.connected)
-            self._possible += robots
-            out.update(
-                {
-                    "estimation_error_m": math.hypot(est.estimate_m[0] - tx, est.estimate_m[1] - ty),
-                    "estimation_2sigma_m": 2.0 * math.sqrt(max(largest, 0.0)),
-                    "connected_fraction": len(est.connected) / robots,
-                    "connected_fraction_so_far": self._connected / self._possible,
-                }
-            )
-        return out
 
     def maybe_flush(self) -> None:
         if time.monotonic() - self._last_flush >= FLUSH_EVERY_S:
@@ -263,8 +182,8 @@ class McapLog:
         """Emit the last scenes, write the summary and index, close the file (idempotent)."""
         if self.closed:
             return
-        for step in sorted(self._step_msgs):
-            self._emit_scene(step)
+        for view in self._steps.flush():
+            self._write_view(view)
         self._writer.finish()
         self._file.close()
         self.closed = True
