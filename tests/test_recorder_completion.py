@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 from commnav_swarm.keys import Keys
-from commnav_swarm.messages import NodeEvent, Tick, encode
+from commnav_swarm.messages import NodeEvent, RobotReport, Tick, encode
 from commnav_swarm.nodes.common import NodeOptions
 from commnav_swarm.nodes.recorder_node import LEFT_GRACE_S, RecorderNode
 from commnav_swarm.recording.mcap_log import McapLog
@@ -63,7 +63,24 @@ def test_a_node_that_vanished_without_a_stop_report_is_not_waited_for_long(tmp_p
     log.close()
 
 
-def test_garbage_from_a_stranger_neither_counts_nor_ends_the_recording(tmp_path: Path) -> None:
+def test_a_stale_message_is_filed_as_rejected_but_still_counts_as_arrived(tmp_path: Path) -> None:
+    node, log = recorder(tmp_path)
+    for name in ("world", "1"):
+        node.on_token(name, True)
+    for k in range(20):
+        node.record(log, KEYS.tick, tick(k))
+    late = RobotReport(step=2, sender="1", robot=1, position_m=(1.0, 2.0), controlled=False, neighbours=())
+    node.record(log, KEYS.report(1), encode(late))  # a robot that was paused catches up with an old step
+    assert log.rejected["unexpected_step"] == 1
+    node.record(log, KEYS.event("world"), event("world", "run_complete", step=20))
+    node.record(log, KEYS.event("1"), event("1", "stopped", json.dumps({"published": 2})))
+    node.record(log, KEYS.event("world"), event("world", "stopped", json.dumps({"published": 22})))
+    assert node.missing(log) == {}
+    assert node.finished(log)  # the world's token is still up, but everything it sent is in
+    log.close()
+
+
+def test_garbage_from_a_stranger_does_not_end_the_recording(tmp_path: Path) -> None:
     node, log = recorder(tmp_path)
     node.on_token("world", True)
     node.record(log, KEYS.event("world"), b"{not json")

@@ -79,7 +79,7 @@ class McapLog:
         self._sequence: Counter[int] = Counter()
         self.counts: Counter[str] = Counter()  # messages written per topic
         self.rejected: Counter[str] = Counter()
-        self.received_from: Counter[str] = Counter()  # valid messages per sender (the recorder checks completeness)
+        self.received_from: Counter[str] = Counter()  # decodable messages per sender (for the completeness check)
         self._writer.add_metadata(
             METADATA_NAME,
             {
@@ -127,6 +127,7 @@ class McapLog:
             if expected is None:
                 raise RejectedMessage("unknown_key", "no message type is defined for this key")
             msg = decode(payload, expected)
+            self.received_from[msg.sender] += 1  # arrived, even if filed under /_rejected below (a stale step)
             problem = self.keys.envelope_error(key, msg, len(self.env.scenario.robots)) or self._step_error(msg)
             if problem is not None:
                 raise RejectedMessage(*problem)
@@ -147,7 +148,6 @@ class McapLog:
             channel = self._channel(topic, SCHEMA_PREFIX + expected.__name__, json_schema(expected))
         self._write(channel, msg.step * self.dt_ns, publish_ns, bytes(payload))
         self.counts[topic] += 1
-        self.received_from[msg.sender] += 1
         for view in self._steps.add(msg):
             self._write_view(view)
         self.maybe_flush()
