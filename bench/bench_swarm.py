@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -29,6 +30,7 @@ from commnav_swarm.roles import channel, robot, world
 from commnav_swarm.runs import prepare
 from commnav_swarm.supervisor import free_tcp_port
 
+CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
 CENTRALIZED_HOPS = 6  # tick → robots → proxy → base → proxy → robots → world (report)
 
 SERVE_UNTIL_SIGTERM = """
@@ -90,8 +92,15 @@ def spawn(code: str, *args: str) -> subprocess.Popen[str]:
     return p
 
 
-def ping_pong(relay: bool, n: int) -> list[float]:
-    """Round-trip times of a 200-byte ping-pong between two processes, direct or through one router."""
+def cpu_s(pid: int) -> float:
+    """User + system CPU seconds a live process has used so far."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS
+
+
+def ping_pong(relay: bool, n: int) -> tuple[list[float], dict[str, float]]:
+    """Round-trip times of a 200-byte ping-pong between two processes, direct or through one router, and the CPU
+    the pong process (and the router) spent per round trip, warm-up included."""
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     helpers = []
     if relay:
@@ -102,6 +111,7 @@ def ping_pong(relay: bool, n: int) -> list[float]:
         helpers.append(spawn(PONG, "listen", endpoint))
         mode = "listen"
     try:
+        before = [cpu_s(h.pid) for h in helpers]
         out = subprocess.run(
             [sys.executable, "-c", PING, mode, endpoint, str(n)],
             capture_output=True,
@@ -109,7 +119,11 @@ def ping_pong(relay: bool, n: int) -> list[float]:
             timeout=300,
             check=True,
         )
-        return json.loads(out.stdout)
+        rtts = json.loads(out.stdout)
+        spent = [cpu_s(h.pid) - b for h, b in zip(helpers, before, strict=True)]
+        trips = n + 200
+        cpu = {"pong": spent[-1] / trips} | ({"router": spent[0] / trips} if relay else {})
+        return rtts, cpu
     finally:
         for h in helpers:
             h.terminate()
@@ -172,6 +186,7 @@ def swarm_run(robots: int, steps: int, tmp: Path) -> dict:
         "steps_per_s": steps_per_second(record),
         "peak_rss_mb": peak,
         "dropped_by_recorder": missing,
+        "messages_per_step": sum(per_sender.values()) / steps,
         "summary": json.loads(out),
     }
 
@@ -205,12 +220,16 @@ def main() -> None:
     parser.add_argument("--pings", type=int, default=2000)
     args = parser.parse_args()
 
-    direct = ping_pong(relay=False, n=args.pings)
-    relayed = ping_pong(relay=True, n=args.pings)
+    direct, _ = ping_pong(relay=False, n=args.pings)
+    relayed, relay_cpu = ping_pong(relay=True, n=args.pings)
     one_way_relay = statistics.median(relayed) / 2
     print("bare Zenoh ping-pong, 200 B, two processes (median / p99 round trip):")
     print(f"  direct        {statistics.median(direct) * 1e6:7.0f} µs / {np.percentile(direct, 99) * 1e6:7.0f} µs")
     print(f"  through relay {statistics.median(relayed) * 1e6:7.0f} µs / {np.percentile(relayed, 99) * 1e6:7.0f} µs")
+    print(
+        f"  CPU per relayed round trip: {relay_cpu['pong'] * 1e6:.0f} µs in the pong process (one receive, one "
+        f"publish), {relay_cpu['router'] * 1e6:.0f} µs in the router (two forwards)"
+    )
     critical = CENTRALIZED_HOPS * one_way_relay
     print(
         f"critical path of a centralized lockstep step: {CENTRALIZED_HOPS} relayed hops = {critical * 1e3:.2f} ms "
@@ -224,7 +243,8 @@ def main() -> None:
             rss = r["peak_rss_mb"]
             print(
                 f"fig3 lockstep, N = {n:>2}: {r['steps_per_s']:6.1f} steps/s = {step_s * 1e3:6.2f} ms/step = "
-                f"{step_s / critical:4.1f}× the critical path; peak RSS per node max {max(rss.values()):.0f} MB "
+                f"{step_s / critical:4.1f}× the critical path; {r['messages_per_step']:.0f} messages/step; "
+                f"peak RSS per node max {max(rss.values()):.0f} MB "
                 f"(median {statistics.median(rss.values()):.0f} MB); recorder dropped "
                 f"{sum(r['dropped_by_recorder'].values())} messages"
             )
