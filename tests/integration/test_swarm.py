@@ -155,6 +155,23 @@ def test_sigint_stops_every_child_and_leaves_a_complete_file(tmp_path: Path) -> 
     assert ticks >= 30
 
 
+def test_a_dead_base_ends_the_run_with_its_name_and_a_readable_file(tmp_path: Path) -> None:
+    swarm = LiveSwarm(tmp_path, "--steps", "100000")
+    try:
+        swarm.wait_for_step(40)
+        children = swarm.children()
+        os.kill(children["base"], signal.SIGKILL)
+        code, _, stderr = swarm.finish(timeout_s=60)
+    finally:
+        swarm.close()
+    assert code == 1 and "base was killed by SIGKILL" in stderr  # says which node and why
+    assert not any(alive(pid) for pid in children.values())  # the rest of the swarm was stopped, not left behind
+    with open(swarm.record, "rb") as f:
+        reader = make_reader(f)
+        assert reader.get_summary() is not None  # the recorder was stopped cleanly: index and footer written
+        assert sum(1 for _ in reader.iter_messages(topics=["/tick"])) >= 40
+
+
 def test_sigkill_recorder_then_recover(tmp_path: Path) -> None:
     swarm = LiveSwarm(tmp_path, "--steps", "100000")
     try:
