@@ -32,8 +32,10 @@ from commnav_swarm.messages import (
     Message,
     NodeEvent,
     Outbox,
+    RejectedMessage,
     RobotReport,
     Tick,
+    decode,
 )
 
 ROOT = "commnav"
@@ -119,6 +121,19 @@ class Keys:
     def expected_type(self, key: str) -> type[Message] | None:
         """The one message type a key carries, or None for a key outside the scheme."""
         return _expected_type(self.prefix, key)
+
+    def accept(self, key: str, payload: bytes, robots: int) -> Message:
+        """The message in ``payload`` if it is a valid message of ``key``'s one type whose envelope is consistent
+        (:meth:`envelope_error`); otherwise raises RejectedMessage naming the reason. The one edge check of every
+        node, the recorder and the live view."""
+        expected = self.expected_type(key)
+        if expected is None:
+            raise RejectedMessage("unknown_key", f"no message type is defined for this key ({len(payload)} bytes)")
+        msg = decode(payload, expected)
+        problem = self.envelope_error(key, msg, robots)
+        if problem is not None:
+            raise RejectedMessage(*problem)
+        return msg
 
     def envelope_error(self, key: str, msg: Message, robots: int) -> tuple[str, str] | None:
         """(reason, detail) if ``msg`` cannot have come from the node its key names, names a robot outside

@@ -17,12 +17,17 @@ from typing import Any
 from commnav_swarm.bus.zenoh_bus import ZenohBus
 from commnav_swarm.environment import Environment
 from commnav_swarm.keys import Keys
-from commnav_swarm.messages import RejectedMessage, decode
+from commnav_swarm.messages import RejectedMessage
 from commnav_swarm.recording import foxglove_scene
-from commnav_swarm.recording.per_step import METRICS_SCHEMA, METRICS_SCHEMA_NAME, StepAssembler, StepView
+from commnav_swarm.recording.per_step import (
+    METRICS_SCHEMA,
+    METRICS_SCHEMA_NAME,
+    METRICS_TOPIC,
+    SCENE_TOPIC,
+    StepAssembler,
+    StepView,
+)
 
-SCENE_TOPIC = "/scene"
-METRICS_TOPIC = "/metrics"
 STATIC_EVERY_S = 1.0
 """The static scene (workspace, disc, obstacles, base) is re-sent this often, so a viewer that connects late sees it."""
 
@@ -55,7 +60,6 @@ class LiveView:
         self._robots = len(env.scenario.robots)
         self._lock = threading.Lock()  # samples arrive on Zenoh's threads
         self._static_sent_at = -STATIC_EVERY_S
-        self.steps_shown = 0
 
     @staticmethod
     def _channel(foxglove: Any, topic: str, name: str, schema: dict[str, Any]) -> Any:
@@ -76,14 +80,9 @@ class LiveView:
 
     def on_sample(self, key: str, payload: bytes, _publish_ns: int | None) -> None:
         """Decode and check one sample like the recorder does; garbage is ignored here (the nodes count it)."""
-        expected = self.keys.expected_type(key)
-        if expected is None:
-            return
         try:
-            msg = decode(payload, expected)
+            msg = self.keys.accept(key, payload, self._robots)
         except RejectedMessage:
-            return
-        if self.keys.envelope_error(key, msg, self._robots) is not None:
             return
         with self._lock:
             for view in self._steps.add(msg):
@@ -96,7 +95,6 @@ class LiveView:
             self._static_sent_at = now
         self._scene.log(view.scene, log_time=view.log_ns)
         self._metrics.log(view.metrics, log_time=view.log_ns)
-        self.steps_shown += 1
 
     def close(self) -> None:
         """Show the last step and stop serving."""

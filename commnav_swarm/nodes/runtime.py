@@ -25,7 +25,7 @@ import zenoh
 from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions
 from commnav_swarm.health import Heartbeat
 from commnav_swarm.keys import Keys
-from commnav_swarm.messages import Message, NodeEvent, RejectedMessage, decode
+from commnav_swarm.messages import Message, NodeEvent, RejectedMessage
 
 
 @dataclass(frozen=True, slots=True)
@@ -153,18 +153,10 @@ class NodeRuntime:
         self.bus.watch_liveliness(self.keys.alive_all, on_change)
 
     def _on_sample(self, key: str, payload: bytes, publish_ns: int | None) -> None:
-        expected = self.keys.expected_type(key)
-        if expected is None:
-            self.reject("unknown_key", key, f"{len(payload)} bytes")
-            return
         try:
-            msg = decode(payload, expected)
+            msg = self.keys.accept(key, payload, self.robots)
         except RejectedMessage as exc:
             self.reject(exc.reason, key, exc.detail)
-            return
-        problem = self.keys.envelope_error(key, msg, self.robots)
-        if problem is not None:
-            self.reject(problem[0], key, problem[1])
             return
         self.inbox.put(Inbound(key, msg, publish_ns, time.time()))
 

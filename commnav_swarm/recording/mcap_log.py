@@ -37,12 +37,17 @@ from commnav_swarm.history import History, HistoryBuilder
 from commnav_swarm.keys import Keys
 from commnav_swarm.messages import MESSAGE_TYPES, NodeEvent, RejectedMessage, Tick, decode, json_schema
 from commnav_swarm.recording import foxglove_scene
-from commnav_swarm.recording.per_step import METRICS_SCHEMA, METRICS_SCHEMA_NAME, StepAssembler, StepView
+from commnav_swarm.recording.per_step import (
+    METRICS_SCHEMA,
+    METRICS_SCHEMA_NAME,
+    METRICS_TOPIC,
+    SCENE_TOPIC,
+    StepAssembler,
+    StepView,
+)
 
 CHUNK_BYTES = 256 * 1024
 FLUSH_EVERY_S = 0.5
-SCENE_TOPIC = "/scene"
-METRICS_TOPIC = "/metrics"
 REJECTED_TOPIC = "/_rejected"
 METADATA_NAME = "commnav"
 STEP_WINDOW = 8
@@ -122,13 +127,10 @@ class McapLog:
         now_ns = time.time_ns()
         publish_ns = publish_ns or now_ns
         topic = "/" + self.keys.relative(key)
-        expected = self.keys.expected_type(key)
         try:
-            if expected is None:
-                raise RejectedMessage("unknown_key", "no message type is defined for this key")
-            msg = decode(payload, expected)
+            msg = self.keys.accept(key, payload, len(self.env.scenario.robots))
             self.received_from[msg.sender] += 1  # arrived, even if filed under /_rejected below (a stale step)
-            problem = self.keys.envelope_error(key, msg, len(self.env.scenario.robots)) or self._step_error(msg)
+            problem = self._step_error(msg)
             if problem is not None:
                 raise RejectedMessage(*problem)
         except RejectedMessage as exc:
@@ -145,7 +147,7 @@ class McapLog:
             return False
         channel = self._channels.get(topic)
         if channel is None:
-            channel = self._channel(topic, SCHEMA_PREFIX + expected.__name__, json_schema(expected))
+            channel = self._channel(topic, SCHEMA_PREFIX + type(msg).__name__, json_schema(type(msg)))
         self._write(channel, msg.step * self.dt_ns, publish_ns, bytes(payload))
         self.counts[topic] += 1
         for view in self._steps.add(msg):

@@ -16,6 +16,8 @@ from commnav_swarm.messages import Estimate, LinkBatch, LinkDecision, Message, R
 from commnav_swarm.model.linalg2 import largest_eigenvalue
 from commnav_swarm.recording import foxglove_scene
 
+SCENE_TOPIC = "/scene"
+METRICS_TOPIC = "/metrics"
 METRICS_SCHEMA_NAME = "commnav.Metrics"
 METRICS_FIELDS = (
     "step",
