@@ -133,6 +133,7 @@ def up(
     """Run the swarm as separate processes over Zenoh, record it to MCAP, print the summary."""
     import signal as signals
 
+    from commnav_swarm.live_view import LiveViewUnavailable
     from commnav_swarm.supervisor import Supervisor, UpOptions
 
     if clock not in ("lockstep", "realtime"):  # commnav_swarm.nodes.common.CLOCKS, without importing zenoh
@@ -160,7 +161,7 @@ def up(
     )
     try:
         sup = Supervisor(opts, on_progress=_PROGRESS, on_notice=lambda text: typer.echo(text, err=True))
-    except (ScenarioError, ValueError) as exc:
+    except (ScenarioError, ValueError, LiveViewUnavailable) as exc:
         fail(str(exc))
     for signum in (signals.SIGINT, signals.SIGTERM):
         signals.signal(signum, lambda *_: sup.stop.set())

@@ -18,15 +18,7 @@ from commnav_swarm.bus.zenoh_bus import ZenohBus
 from commnav_swarm.environment import Environment
 from commnav_swarm.keys import Keys
 from commnav_swarm.messages import RejectedMessage
-from commnav_swarm.recording import foxglove_scene
-from commnav_swarm.recording.per_step import (
-    METRICS_SCHEMA,
-    METRICS_SCHEMA_NAME,
-    METRICS_TOPIC,
-    SCENE_TOPIC,
-    StepAssembler,
-    StepView,
-)
+from commnav_swarm.recording import foxglove_scene, per_step
 
 STATIC_EVERY_S = 1.0
 """The static scene (workspace, disc, obstacles, base) is re-sent this often, so a viewer that connects late sees it."""
@@ -36,16 +28,22 @@ class LiveViewUnavailable(RuntimeError):
     """The live view cannot start (the optional package is missing, or the port is taken)."""
 
 
+def require_sdk() -> Any:
+    """The ``foxglove`` module, or LiveViewUnavailable saying how to install it."""
+    try:
+        import foxglove
+    except ImportError as exc:
+        raise LiveViewUnavailable(
+            "the live Foxglove view needs the foxglove-sdk package: pip install 'commnav-swarm[foxglove]'"
+        ) from exc
+    return foxglove
+
+
 class LiveView:
     """A Foxglove WebSocket server fed from a Zenoh session's view of the swarm."""
 
     def __init__(self, env: Environment, keys: Keys, host: str = "127.0.0.1", port: int = 8765) -> None:
-        try:
-            import foxglove
-        except ImportError as exc:
-            raise LiveViewUnavailable(
-                "the live Foxglove view needs the foxglove-sdk package: pip install 'commnav-swarm[foxglove]'"
-            ) from exc
+        foxglove = require_sdk()
         self.keys = keys
         try:
             self._server = foxglove.start_server(name="commnav-swarm", host=host, port=port)
@@ -53,10 +51,12 @@ class LiveView:
             raise LiveViewUnavailable(f"cannot serve the live view on {host}:{port}: {exc}") from exc
         self.host = host
         self.port = int(self._server.port)
-        self._scene = self._channel(foxglove, SCENE_TOPIC, foxglove_scene.SCHEMA_NAME, foxglove_scene.SCHEMA)
-        self._metrics = self._channel(foxglove, METRICS_TOPIC, METRICS_SCHEMA_NAME, METRICS_SCHEMA)
+        self._scene = self._channel(foxglove, per_step.SCENE_TOPIC, foxglove_scene.SCHEMA_NAME, foxglove_scene.SCHEMA)
+        self._metrics = self._channel(
+            foxglove, per_step.METRICS_TOPIC, per_step.METRICS_SCHEMA_NAME, per_step.METRICS_SCHEMA
+        )
         self._static = foxglove_scene.static_scene(env, 0)
-        self._steps = StepAssembler(env)
+        self._steps = per_step.StepAssembler(env)
         self._robots = len(env.scenario.robots)
         self._lock = threading.Lock()  # samples arrive on Zenoh's threads
         self._static_sent_at = -STATIC_EVERY_S
@@ -88,7 +88,7 @@ class LiveView:
             for view in self._steps.add(msg):
                 self._show(view)
 
-    def _show(self, view: StepView) -> None:
+    def _show(self, view: per_step.StepView) -> None:
         now = time.monotonic()
         if now - self._static_sent_at >= STATIC_EVERY_S:
             self._scene.log(self._static, log_time=view.log_ns)

@@ -13,7 +13,6 @@ interrupted (every child is stopped and the MCAP file is finished).
 from __future__ import annotations
 
 import contextlib
-import importlib.util
 import os
 import queue
 import signal
@@ -32,7 +31,7 @@ from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions
 from commnav_swarm.environment import Environment, save_disc
 from commnav_swarm.health import Heartbeat
 from commnav_swarm.keys import BASE, CHANNEL, RECORDER, WORLD, Keys, robot_node
-from commnav_swarm.live_view import LiveView, LiveViewUnavailable
+from commnav_swarm.live_view import LiveView, LiveViewUnavailable, require_sdk
 from commnav_swarm.messages import Estimate, NodeEvent, RejectedMessage, Tick, decode
 from commnav_swarm.runs import resolve
 from commnav_swarm.security import identity, make_certs, write_profile
@@ -138,8 +137,8 @@ class Supervisor:
         self.on_progress = on_progress or (lambda _: None)
         self.on_notice = on_notice or (lambda _: None)
         self.live_address = parse_live_address(opts.foxglove) if opts.foxglove is not None else None
-        if self.live_address is not None and importlib.util.find_spec("foxglove") is None:
-            raise ValueError("--foxglove needs the foxglove-sdk package: pip install 'commnav-swarm[foxglove]'")
+        if self.live_address is not None:
+            require_sdk()  # fail before any process is spawned
         self.scn = resolve(
             opts.scenario, list(opts.overrides), mode=opts.mode, steps=opts.steps, seed=opts.seed, robots=opts.robots
         )

@@ -50,7 +50,6 @@ class _Step:
 class StepView:
     """One finished step: its log time, its ``foxglove.SceneUpdate`` and its figures."""
 
-    step: int
     log_ns: int
     scene: dict[str, Any]
     metrics: dict[str, Any]
@@ -92,7 +91,7 @@ class StepAssembler:
             return None
         ns = step * self.dt_ns
         scene = foxglove_scene.step_scene(self.env, ns, box.tick, box.estimate, box.reports, box.links)
-        return StepView(step, ns, scene, self._metrics(box.tick, box.estimate))
+        return StepView(ns, scene, self._metrics(box.tick, box.estimate))
 
     def _metrics(self, tick: Tick, est: Estimate | None) -> dict[str, Any]:
         """Plottable figures of one step: estimation error and its 2σ (largest eigenvalue of P), the fraction of
