@@ -12,7 +12,13 @@ Threat model (see also README):
   ``alive/j``) and read only its inputs (``tick``, ``rx/j``, ``event/world``): it can lie about its own measurements
   and position — and so bias the estimate, within what the filter's noise model trusts — but cannot speak for another
   robot, the base, the world or the channel proxy, nor read other robots' inboxes. Every node also checks that a
-  message's sender matches its key, which catches a forgery the router missed.
+  message's sender matches its key, which catches a forgery the router missed. A robot's certificate already names
+  its id, so a secure robot starts with ``--id j`` and never claims one: no robot may issue ``claim/*`` queries (a
+  claim could take another robot's id from the world) nor receive their replies, and only the world answers them.
+
+The development CA's key signs nothing after the certificates of a run are made, so :func:`make_certs` deletes it
+(``commnav up --secure`` and ``commnav secure-config --make-certs``); ``make-certs.sh`` run by hand keeps it for
+signing more certificates into the same folder: keep that folder offline, away from the nodes.
 """
 
 from __future__ import annotations
@@ -63,7 +69,6 @@ def _role_keys(keys: Keys, node: str) -> dict[str, list[str]]:
         "sub": [*common_in, keys.rx(node)],
         "watch": [],
         "serve": [],
-        "ask": [keys.claim_all],
     }
 
 
@@ -97,9 +102,6 @@ def access_control(swarm: str, robots: int, extra_readers: tuple[str, ...] = ("s
         if k["serve"]:
             ids.append(rule(f"{who}-serve", ["declare_queryable", "reply"], "ingress", k["serve"]))
             ids.append(rule(f"{who}-queries", ["query"], "egress", k["serve"]))
-        if k.get("ask"):
-            ids.append(rule(f"{who}-ask", ["query"], "ingress", k["ask"]))
-            ids.append(rule(f"{who}-answers", ["reply"], "egress", k["ask"]))
         subjects.append({"id": who, "cert_common_names": [who]})
         policies.append({"rules": ids, "subjects": [who]})
     for who in extra_readers:
@@ -166,8 +168,12 @@ def write_profile(out: Path, certs: Path, listen: list[str], swarm: str, robots:
     return files
 
 
-def make_certs(out: Path, robots: int, extra_san: str = "") -> None:
-    """Run the development-PKI script (docker/secure/make-certs.sh, shipped inside the package as well)."""
+def make_certs(out: Path, robots: int, extra_san: str = "", keep_ca_key: bool = False) -> None:
+    """Run the development-PKI script (docker/secure/make-certs.sh, shipped inside the package as well).
+
+    Unless ``keep_ca_key``, the CA's private key (and its serial file) is deleted once every certificate is signed:
+    what remains can join this swarm's router but cannot mint another identity.
+    """
     import subprocess
     from importlib import resources
 
@@ -175,3 +181,6 @@ def make_certs(out: Path, robots: int, extra_san: str = "") -> None:
     subprocess.run(
         ["bash", str(script), str(out), str(robots), extra_san], check=True, capture_output=True, timeout=120
     )
+    if not keep_ca_key:
+        for name in ("ca.key", "ca.srl"):
+            (out / name).unlink(missing_ok=True)

@@ -117,12 +117,15 @@ def test_a_robot_cannot_speak_for_another_and_secure_runs_match_plain_ones(pki, 
                 m.Inbox(step=step, sender="channel", phase="route_up", packets=(m.Addressed(peer="1", msg=meas),)),
             )
         attacker.publish_bytes("commnav/default/tx/2", b"robot-2 may use its own key")  # allowed, and garbage
+        # A robot's certificate names its id: it may not claim one (the world would answer anyone who may ask).
+        claim_replies = attacker.ask("commnav/default/claim/attacker", b"", timeout_s=1.0)
         code, summary, stderr = swarm.finish()
         attacker.close()
     finally:
         swarm.close()
     assert code == 0, stderr[-3000:]
     assert summary["history_sha256"] == plain["history_sha256"]  # the forgeries changed nothing
+    assert claim_replies == []  # the router never let robot-2's claim reach the world
     forged, own_key_garbage, base_rejects = 0, 0, None
     with open(swarm.record, "rb") as f:
         for _schema, channel, msg in make_reader(f).iter_messages():
@@ -136,3 +139,22 @@ def test_a_robot_cannot_speak_for_another_and_secure_runs_match_plain_ones(pki, 
     assert forged == 0  # the router dropped every forgery: nobody, not even the recorder, received one
     assert base_rejects == {}  # the base never saw one to reject
     assert own_key_garbage == 1  # …while robot-2's own key still went through (the rules are per key)
+
+
+def test_run_certificates_keep_no_ca_key(tmp_path: Path) -> None:
+    """`commnav up --secure` makes a CA for the run and deletes its key: the run folder can mint no identity."""
+    record = tmp_path / "run.mcap"
+    proc = commnav("up", "--secure", "--robots", "2", "--steps", "5", "--record", str(record), "--json")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert summary_of(proc)["steps"] == 5
+    certs = record.with_suffix(".logs") / "certs"
+    names = {p.name for p in certs.iterdir()}
+    assert {"ca.crt", "robot-0.crt", "robot-0.key", "supervisor.key"} <= names  # the run used these…
+    assert "ca.key" not in names and "ca.srl" not in names  # …and nothing that signs more
+    signed = subprocess.run(
+        ["openssl", "verify", "-CAfile", str(certs / "ca.crt"), str(certs / "robot-1.crt")],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
+    assert signed.returncode == 0, signed.stderr  # the leaves are still valid under the kept CA certificate
