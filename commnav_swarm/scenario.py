@@ -107,7 +107,19 @@ class Channel(_Struct, kw_only=True):
     decorrelation_distance_m: PositiveFloat = 3.09  # its decorrelation distance (measured indoors)
     rician_k_base: NonNegativeFloat = 14.56  # K_b (measured indoors)
     rician_k_robot: NonNegativeFloat = 14.56
-    multipath: Literal["none", "static_field", "per_packet"] = "none"
+    # How the Rician gain varies (see commnav_swarm.model.channel): "static_field" (one value per map cell, fixed),
+    # "per_packet" (a fresh draw per packet) or "sum_of_sinusoids" (a Clarke/Jakes field of position and time).
+    multipath: Literal["none", "static_field", "per_packet", "sum_of_sinusoids"] = "none"
+    # The next three shape the sum-of-sinusoids field only. f_c sets the wavelength λ = c/f_c, hence how fast the
+    # field decorrelates with distance, J0(2πd/λ). The paper gives no carrier; 2.4 GHz (λ = 12.5 cm) is the band of
+    # common indoor robot radios (Wi-Fi, IEEE 802.15.4).
+    carrier_hz: PositiveFloat = 2.4e9
+    # f_D [Hz]: the largest Doppler shift of moving scatterers (people, doors); 0 is a field that is static in time,
+    # so only the robots' own motion changes their fades. People walking at 1 m/s give ~8 Hz at 2.4 GHz.
+    doppler_hz: NonNegativeFloat = 0.0
+    # M: plane waves in the diffuse sum. With 32 equal-power waves the power statistics are within 1/M of a Gaussian
+    # field's (Var g is (2K + 1 − 1/M)/(K + 1)² instead of (2K + 1)/(K + 1)²); the cost grows linearly with M.
+    scatterers: Annotated[int, msgspec.Meta(ge=1, le=4096)] = 32
     base_threshold_db: float = 10.0  # γ_t: roughly the SNR a robust QPSK link needs for error-free packets
     robot_threshold_db: float = 10.0  # γ_r
     knowledge: Literal["exact", "no_multipath"] = "exact"

@@ -11,9 +11,40 @@ circulant embedding. Base-station links use γ0 = ``gamma0_db`` and the field; r
 
 The instantaneous SNR γ = γ̄·g, with g the power gain of a Rician channel of K-factor K normalised to E[g] = 1, has
 exactly the pdf of Eq. 9: ``γ·2(K+1)/γ̄`` is non-central χ² with 2 degrees of freedom and non-centrality 2K.
-Multipath on base links is either a *static* spatial field (one gain per map cell, fixed for the run: the "noisy
-map" of Fig. 5) or drawn afresh per packet; robot–robot links always draw per packet. A draw is keyed by the
-unordered link and the step, so both directions of a link see the same SNR in a step (the paper's footnote 2).
+``multipath`` chooses how g varies:
+
+* ``static_field``: base links get one gain per map cell, fixed for the run (the "noisy map" of Fig. 5);
+  robot–robot links draw per packet.
+* ``per_packet``: every link draws afresh per packet and step, whatever the positions.
+* ``sum_of_sinusoids`` (Clarke/Jakes): g = |h|² of a field that is a function of continuous position and time,
+
+      h = √(K/(K+1)) e^{j k d_ab} + √(1/((K+1) M)) Σ_i exp(j (k u_i·q_a + k v_i·q_b + θ_i + 2π f_D cos β_i t))
+
+  with k = 2π f_c / c, d_ab = ‖q_b − q_a‖ the line of sight between the link's ends, M = ``scatterers`` plane waves
+  of equal power, directions u_i, v_i, phases θ_i and Doppler angles β_i uniform on [0, 2π), and t = step·dt_s.
+  Averaged over the random waves E[g] = 1 and the line-of-sight to diffuse power ratio is exactly K, and the
+  diffuse part at one end decorrelates with distance d as J0(k d) = J0(2π d/λ) (≈ 0 at 0.38 λ, 4.8 cm at
+  2.4 GHz); in time, at a fixed place, as J0(2π f_D τ). Each wave's Doppler angle β_i is drawn independently of its
+  arrival angle: the scatterers move, not the receiver (the receiver's own motion is already the change of q), and
+  tying β_i to u_i would make the field a rigid copy of itself sliding along the x-axis. f_D = 0 gives a field
+  that is static in time.
+
+  *Base links*: one field per run, keyed by (seed, the base); q_a is the fixed base, so h is a map of the place q_b
+  where a robot stands — every robot standing there sees the same channel, as with ``static_field``.
+  *Robot–robot links* (two moving ends): one field per unordered link, keyed by (seed, lo, hi), evaluated at both
+  ends' positions with q_a the lower-numbered robot. Its directions u_i (departure, at q_a) and v_i (arrival, at
+  q_b) are independent, so moving one end by Δa and the other by Δb decorrelates the diffuse part as
+  J0(k‖Δa‖)·J0(k‖Δb‖), the mobile-to-mobile correlation of Akki and Haber, and both directions of the link see the
+  same value (reciprocity). Two robots moving together do not keep their fade, unlike a field of the displacement
+  q_b − q_a would. Different links have independent fields (a simplification: two pairs occupying the same two
+  spots would physically share one channel).
+
+  The maps (:meth:`ChannelModel.true_map_db`) sample the field at the cell centres at t = 0; a 0.5 m map cannot
+  resolve a pattern that decorrelates over centimetres, so ``knowledge = "exact"`` with this model believes those
+  samples, not the field.
+
+A per-packet draw is keyed by the unordered link and the step, so both directions of a link see the same SNR in a
+step (the paper's footnote 2); every field is a pure function of its key, so any process that evaluates it agrees.
 
 A packet-dropping receiver keeps a packet iff γ > γ_t (γ_r for robot–robot links).
 """
@@ -22,6 +53,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -29,6 +61,11 @@ from commnav_swarm.model.keyed_random import Purpose, field_generator, link_id, 
 
 BASE_NODE = -1
 """Node id of the base station in link keys; robots are 0..N−1."""
+
+SPEED_OF_LIGHT_M_S = 299_792_458.0
+
+_MAP_CHUNK = 4096
+"""Grid points per batch when a sum-of-sinusoids field is sampled onto the map (bounds the transient memory)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -49,6 +86,10 @@ class ChannelParams:
     rician_k_base: float
     rician_k_robot: float
     multipath: str
+    carrier_hz: float
+    doppler_hz: float
+    scatterers: int
+    dt_s: float
     base_threshold_db: float
     robot_threshold_db: float
     knowledge: str
@@ -116,6 +157,54 @@ def rician_gain(k_factor: float, n1: np.ndarray | float, n2: np.ndarray | float)
     return (los + scale * n1) ** 2 + (scale * n2) ** 2
 
 
+def wave_number(carrier_hz: float) -> float:
+    """k = 2π f_c / c = 2π/λ [rad/m]."""
+    return 2.0 * math.pi * carrier_hz / SPEED_OF_LIGHT_M_S
+
+
+def sum_of_sinusoids_waves(
+    seed: int, a: int, b: int, scatterers: int, carrier_hz: float, doppler_hz: float
+) -> np.ndarray:
+    """The plane waves of one sum-of-sinusoids field (see the module docstring), shape (6, M).
+
+    Rows: k cos u_i, k sin u_i (at end a), k cos v_i, k sin v_i (at end b) [rad/m], θ_i [rad], 2π f_D cos β_i
+    [rad/s]. A pure function of (seed, a, b) and the parameters: drawn from a generator keyed by
+    (seed, MULTIPATH_WAVES, a, b), always in the same order, so every process builds the same waves.
+    """
+    rng = field_generator(seed, Purpose.MULTIPATH_WAVES, a, b)
+    u, v, theta, beta = rng.uniform(0.0, 2.0 * math.pi, (4, scatterers))
+    k = wave_number(carrier_hz)
+    omega = 2.0 * math.pi * doppler_hz * np.cos(beta)
+    return np.stack([k * np.cos(u), k * np.sin(u), k * np.cos(v), k * np.sin(v), theta, omega])
+
+
+def sum_of_sinusoids_field(
+    waves: np.ndarray, k_factor: float, k_rad_m: float, a_m: np.ndarray, b_m: np.ndarray, t_s: float
+) -> np.ndarray:
+    """Complex gain h of a sum-of-sinusoids Rician field (Eq. 9 as a field) between ends ``a_m`` and ``b_m``.
+
+    ``k_rad_m``: the wave number of the line-of-sight phase (the waves carry theirs).
+
+    ``waves``: one field (6, M) for every row, or one per row (P, 6, M); ``a_m``, ``b_m``: (P, 2) or (1, 2) for an
+    end shared by every row (the base). Elementwise arithmetic and a sum along each row's waves only (no BLAS
+    product), so a row's value does not depend on how many rows share the batch.
+    """
+    a = np.atleast_2d(a_m)
+    b = np.atleast_2d(b_m)
+    w = waves if waves.ndim == 3 else waves[None]
+    at_a = w[:, 0] * a[:, :1] + w[:, 1] * a[:, 1:] + w[:, 4] + w[:, 5] * t_s  # (1, M) when a is the base
+    phase = w[:, 2] * b[:, :1] + w[:, 3] * b[:, 1:] + at_a
+    diffuse = np.exp(1j * phase).sum(axis=1) / math.sqrt((k_factor + 1.0) * w.shape[-1])
+    rel = b - a
+    los = math.sqrt(k_factor / (k_factor + 1.0)) * np.exp(1j * k_rad_m * np.sqrt((rel * rel).sum(axis=-1)))
+    return los + diffuse
+
+
+def gain_db(h: np.ndarray) -> np.ndarray:
+    """10 log10 |h|², floored far below any threshold so a perfect null stays finite."""
+    return 10.0 * np.log10(np.maximum(h.real * h.real + h.imag * h.imag, 1e-300))
+
+
 def los_attenuation_db(a_m: np.ndarray, b_m: np.ndarray, p: ChannelParams) -> np.ndarray:
     """Σ of obstacle attenuations whose disc the segment a→b crosses; a, b of shape (P, 2), result (P,)."""
     if not p.obstacle_centers_m:
@@ -144,15 +233,66 @@ class ChannelModel:
         self.shadowing_db = correlated_shadowing_db(
             self.grid, params.shadowing_sigma_db, params.decorrelation_distance_m, seed
         )
-        n = self.grid.axis_m.size
-        if params.multipath == "static_field":
-            rng = field_generator(seed, Purpose.MULTIPATH_FIELD)
-            gain = rician_gain(params.rician_k_base, rng.standard_normal((n, n)), rng.standard_normal((n, n)))
-            self.multipath_db = 10.0 * np.log10(np.maximum(gain, 1e-300))
-        else:
-            self.multipath_db = np.zeros((n, n))
         self._base = np.asarray(params.base_m, dtype=float)
         self._memo: tuple[tuple, tuple[np.ndarray, np.ndarray]] | None = None
+        self.wave_number = wave_number(params.carrier_hz)
+        self._waves: dict[tuple[int, int], np.ndarray] = {}
+        self._pair_waves: tuple[tuple, np.ndarray, np.ndarray] | None = None
+
+    @cached_property
+    def multipath_db(self) -> np.ndarray:
+        """10 log10 g of the base links at every cell centre: the static field, the sum-of-sinusoids field at t = 0
+        (sampled, not averaged), or zero for per-packet and no multipath. Built on first use: the nodes that plan
+        with the map without multipath never need it."""
+        p = self.params
+        n = self.grid.axis_m.size
+        if p.multipath == "static_field":
+            rng = field_generator(self.seed, Purpose.MULTIPATH_FIELD)
+            gain = rician_gain(p.rician_k_base, rng.standard_normal((n, n)), rng.standard_normal((n, n)))
+            return 10.0 * np.log10(np.maximum(gain, 1e-300))
+        if p.multipath == "sum_of_sinusoids":
+            pts = self.grid.points_m.reshape(-1, 2)
+            out = np.concatenate(
+                [self._base_field_db(pts[i : i + _MAP_CHUNK], 0) for i in range(0, len(pts), _MAP_CHUNK)]
+            )
+            return out.reshape(n, n)
+        return np.zeros((n, n))
+
+    def waves(self, a: int, b: int) -> np.ndarray:
+        """The plane waves of field (a, b), drawn once and kept: (0, 0) is the base field, (lo + 1, hi + 1) the
+        robot–robot link lo < hi (key components must be non-negative)."""
+        key = (a, b)
+        found = self._waves.get(key)
+        if found is None:
+            p = self.params
+            found = sum_of_sinusoids_waves(self.seed, a, b, p.scatterers, p.carrier_hz, p.doppler_hz)
+            self._waves[key] = found
+        return found
+
+    def _base_field_db(self, points_m: np.ndarray, step: int) -> np.ndarray:
+        """10 log10 g of the base links' sum-of-sinusoids field at ``points_m`` (P, 2) and ``step``."""
+        p = self.params
+        h = sum_of_sinusoids_field(
+            self.waves(0, 0), p.rician_k_base, self.wave_number, self._base[None], points_m, step * p.dt_s
+        )
+        return gain_db(h)
+
+    def _robot_field_db(self, pairs: list[tuple[int, int]], a_m: np.ndarray, b_m: np.ndarray, step: int) -> np.ndarray:
+        """10 log10 g of robot–robot links' sum-of-sinusoids fields, each evaluated with its lower-numbered end
+        first, so both directions of a link see the same value."""
+        key = tuple(pairs)
+        if self._pair_waves is None or self._pair_waves[0] != key:  # the same pairs, step after step
+            swap = np.array([i > j for i, j in pairs])[:, None]
+            stacked = np.stack([self.waves(min(i, j) + 1, max(i, j) + 1) for i, j in pairs])
+            self._pair_waves = (key, swap, stacked)
+        _, swap, stacked = self._pair_waves
+        a = np.atleast_2d(a_m)
+        b = np.atleast_2d(b_m)
+        p = self.params
+        h = sum_of_sinusoids_field(
+            stacked, p.rician_k_robot, self.wave_number, np.where(swap, b, a), np.where(swap, a, b), step * p.dt_s
+        )
+        return gain_db(h)
 
     # --- average SNR (Eq. 10) -------------------------------------------------------------------------------
 
@@ -213,6 +353,8 @@ class ChannelModel:
             k = self.params.rician_k_base
             fade = np.array([self.fading_db(BASE_NODE, j, step, k) for j in robots])
             return mean, mean + fade
+        if mode == "sum_of_sinusoids":
+            return mean, mean + self._base_field_db(np.asarray(points_m, dtype=float), step)
         return mean, mean.copy()
 
     def robot_snr_db(
@@ -222,6 +364,8 @@ class ChannelModel:
         mean = self.robot_mean_snr_db(a_m, b_m)
         if self.params.multipath == "none":
             return mean, mean.copy()
+        if self.params.multipath == "sum_of_sinusoids":
+            return mean, mean + self._robot_field_db(pairs, a_m, b_m, step)
         k = self.params.rician_k_robot
         return mean, mean + np.array([self.fading_db(i, j, step, k) for i, j in pairs])
 
@@ -233,13 +377,18 @@ class ChannelModel:
         return self.base_mean_snr_db(pts).reshape(self.shadowing_db.shape)
 
     def true_map_db(self) -> np.ndarray:
-        """The SNR a robot standing in each cell really has to the base (mean map plus a static multipath field;
-        for per-packet multipath this is the mean, since the instantaneous value changes every packet)."""
+        """The SNR a robot standing in each cell really has to the base (mean map plus :attr:`multipath_db`; for
+        per-packet multipath this is the mean, since the instantaneous value changes every packet)."""
         return self.mean_map_db() + self.multipath_db
 
     def believed_map_db(self) -> np.ndarray:
         """The map the base and robots plan with: the true map (``exact``) or the mean map (``no_multipath``)."""
         return self.true_map_db() if self.params.knowledge == "exact" else self.mean_map_db()
+
+    def believed_snr_db(self, points_m: np.ndarray) -> np.ndarray:
+        """The believed map at the cells holding ``points_m`` (P, 2): the SNR the nodes plan with there."""
+        rows, cols = self.grid.cell_index(np.atleast_2d(np.asarray(points_m, dtype=float)))
+        return self.believed_map_db()[rows, cols]
 
 
 def delivered(snr_db: np.ndarray | float, threshold_db: float) -> np.ndarray | bool:

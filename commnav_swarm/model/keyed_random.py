@@ -9,7 +9,8 @@ in-process run.
 Small per-step draws use BLAKE2b (from :mod:`hashlib`) as a pseudo-random function over the packed key: 64 bytes of
 digest give eight 53-bit uniforms, and normals come from the Box–Muller transform. That costs about a microsecond,
 where building a keyed NumPy generator costs ~15 µs, which matters at ~10 draws per step. Large one-off fields
-(shadowing, a static multipath map) use a NumPy generator seeded from the same key via :func:`field_generator`.
+(shadowing, a static multipath map, the plane waves of a sum-of-sinusoids field) use a NumPy generator seeded from
+the same key via :func:`field_generator`.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ class Purpose(IntEnum):
     RANDOM_SEARCH = 4
     SHADOWING_FIELD = 5
     MULTIPATH_FIELD = 6
+    MULTIPATH_WAVES = 7
 
 
 def uniforms(seed: int, purpose: Purpose, a: int, b: int, step: int, n: int) -> list[float]:
