@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+from commnav_cli.channel_cmd import channel_app
 
 from commnav_swarm import __version__
 from commnav_swarm.scenario import ScenarioError
@@ -454,6 +455,7 @@ def health(
 
 log_app = typer.Typer(help="Inspect and repair MCAP recordings.", no_args_is_help=True)
 app.add_typer(log_app, name="log")
+app.add_typer(channel_app, name="channel")
 
 
 @log_app.command("info")
