@@ -11,6 +11,8 @@ import typer
 from commnav_cli.channel_cmd import channel_app
 
 from commnav_swarm import __version__
+from commnav_swarm.errors import CommnavError
+from commnav_swarm.paths import input_file, output_dir, output_file
 from commnav_swarm.scenario import ScenarioError
 
 app = typer.Typer(
@@ -19,6 +21,7 @@ app = typer.Typer(
     no_args_is_help=False,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # help texts are plain: "[foxglove]" is an extra's name, not markup
 )
 
 ScenarioOpt = Annotated[str, typer.Option("--scenario", "-s", help="Preset (fig3, fig4, fig7, fig8) or TOML path.")]
@@ -72,10 +75,9 @@ def sim(
     from commnav_swarm.history import summary
     from commnav_swarm.runs import prepare
 
-    try:
-        scn, env = prepare(scenario, set_ or [], mode=mode, steps=steps, seed=seed, robots=robots)
-    except ScenarioError as exc:
-        fail(str(exc))
+    scn, env = prepare(scenario, set_ or [], mode=mode, steps=steps, seed=seed, robots=robots)
+    if record is not None:
+        output_file(record, "--record")
     result = summary(simulator.run(scn, env, record=record))
     if json_out:
         typer.echo(json.dumps(result))
@@ -137,10 +139,6 @@ def up(
     from commnav_swarm.live_view import LiveViewUnavailable
     from commnav_swarm.supervisor import Supervisor, UpOptions
 
-    if clock not in ("lockstep", "realtime"):  # commnav_swarm.nodes.common.CLOCKS, without importing zenoh
-        fail(f"--clock must be lockstep or realtime, not {clock!r}")
-    if listen and connect:
-        fail("--listen starts a local router and --connect uses an existing one: give one of them")
     opts = UpOptions(
         scenario=scenario,
         overrides=tuple(set_ or ()),
@@ -162,7 +160,7 @@ def up(
     )
     try:
         sup = Supervisor(opts, on_progress=_PROGRESS, on_notice=lambda text: typer.echo(text, err=True))
-    except (ScenarioError, ValueError, LiveViewUnavailable) as exc:
+    except (ValueError, LiveViewUnavailable) as exc:  # UsageError (ScenarioError, paths, endpoints) is a ValueError
         fail(str(exc))
     for signum in (signals.SIGINT, signals.SIGTERM):
         signals.signal(signum, lambda *_: sup.stop.set())
@@ -256,10 +254,10 @@ def node(
     }
     if role not in (*roles, "robot"):
         fail(f"unknown role {role!r}: expected world, channel, base, robot or recorder")
-    if clock not in ("lockstep", "realtime"):  # commnav_swarm.nodes.common.CLOCKS, without importing zenoh
-        fail(f"--clock must be lockstep or realtime, not {clock!r}")
-    if role == "recorder" and record is None:
-        fail("the recorder needs --record PATH.mcap")
+    if role == "recorder":
+        if record is None:
+            fail("the recorder needs --record PATH.mcap")
+        output_file(record, "--record")
     opts = NodeOptions(
         scenario=scenario,
         overrides=tuple(set_ or ()),
@@ -312,8 +310,8 @@ def report(
     """Figures (trajectories, SNR maps, connectivity, tracking) and summary.json of one recorded run."""
     from commnav_swarm.analysis.report import FIGURES, write_report
 
-    if not run.is_file():
-        fail(f"{run}: no such file", code=1)
+    input_file(run)
+    output_dir(out, "--out")
     try:
         write_report(run, out)
     except Exception as exc:
@@ -347,10 +345,9 @@ def sweep(
         fail(f"--transport must be one of {', '.join(TRANSPORTS)}, not {transport!r}")
     if runs < 1:
         fail("--runs must be at least 1")
-    try:
-        spec = SweepSpec(scenario, parse_vary(vary or []), runs, seed, steps, tuple(set_ or ()), transport)
-    except ValueError as exc:
-        fail(str(exc))
+    spec = SweepSpec(scenario, parse_vary(vary or []), runs, seed, steps, tuple(set_ or ()), transport)
+    spec.check()  # every --vary and --set value against the scenario, before any run starts
+    output_dir(out, "--out")
     console = Console(stderr=True)
     with Progress(
         TextColumn("[bold]sweep"),
@@ -400,6 +397,7 @@ def paper(
 
     if runs < 2:
         fail("--runs must be at least 2 (the figures show 95 % confidence intervals)")
+    output_dir(out, "--out")
     with Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
@@ -466,6 +464,7 @@ def log_info(
     """Channels, message counts, duration and metadata of a recording."""
     from commnav_swarm.recording.mcap_log import info
 
+    input_file(path)
     try:
         data = info(path)
     except (OSError, ValueError) as exc:
@@ -484,15 +483,14 @@ def log_info(
 
 @log_app.command("recover")
 def log_recover(
-    src: Annotated[Path, typer.Argument(help="A damaged MCAP file (its writer was killed).")],
-    dst: Annotated[Path, typer.Argument(help="Where to write the recovered file.")],
+    src: Annotated[Path, typer.Argument(help="A damaged MCAP file (its writer was killed); never modified.")],
+    dst: Annotated[Path, typer.Argument(help="Where to write the recovered file (a new path).")],
+    force: Annotated[bool, typer.Option("--force", help="Replace DST if it exists (never SRC itself).")] = False,
 ) -> None:
     """Rescue every complete chunk of a file whose writer was killed into a new, finished file."""
     from commnav_swarm.recording.mcap_log import recover
 
-    if not src.is_file():
-        fail(f"{src}: no such file", code=1)
-    result = recover(src, dst)
+    result = recover(src, dst, force=force)
     typer.echo(f"recovered {result['messages']} messages on {result['channels']} channels into {dst}")
 
 
@@ -501,18 +499,34 @@ def print_summary(s: dict[str, Any]) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    console = Console()
-    console.print(
-        f"[bold]{s['scenario']}[/bold] · {s['mode']} · seed {s['seed']} · {s['steps']} steps · {s['robots']} robots"
-    )
-    table = Table("robot", "connected", "|‖q−x‖ − r_s| (m)", "final position (m)")
+    console = Console(soft_wrap=True)
+    if not console.is_terminal:  # piped: no terminal width to fit, so never wrap a header or a line
+        console = Console(soft_wrap=True, width=200)
+    planned = s.get("steps_planned", s["steps"])
+    steps = f"{s['steps']} steps" if s["steps"] == planned else f"{s['steps']} of {planned} steps completed"
+    console.print(f"[bold]{s['scenario']}[/bold] · {s['mode']} · seed {s['seed']} · {steps} · {s['robots']} robots")
+    whole, alive = s["connected_fraction"], s.get("connected_fraction_alive", s["connected_fraction"])
+    percent = lambda x: "—" if x is None else f"{100 * x:.1f} %"  # noqa: E731
+    columns = ["robot", "connected", "|‖q−x‖ − r_s| (m)", "final position (m)"]
+    if whole != alive:  # a robot was lost: show its share of the steps it was alive for too
+        columns.insert(2, "while alive")
+    table = Table(*columns)
     for j, (frac, err, pos) in enumerate(
-        zip(s["connected_fraction"], s["final"]["sweet_spot_error_m"], s["final"]["positions_m"], strict=True)
+        zip(whole, s["final"]["sweet_spot_error_m"], s["final"]["positions_m"], strict=True)
     ):
         shown = "lost" if err is None else f"{err:.3f}"
         where = "—" if pos[0] is None else f"({pos[0]:.2f}, {pos[1]:.2f})"
-        table.add_row(str(j), f"{100 * frac:.1f} %" if frac is not None else "—", shown, where)
+        cells = [str(j), percent(frac), shown, where]
+        if whole != alive:
+            cells.insert(2, percent(alive[j]))
+        table.add_row(*cells)
     console.print(table)
+    if s.get("rejected"):
+        counts = "; ".join(
+            f"{node}: " + ", ".join(f"{n} {reason}" for reason, n in reasons.items())
+            for node, reasons in s["rejected"].items()
+        )
+        console.print(f"rejected input · {counts}")
     rmse, clearance = s["rmse_m"], s["min_clearance_m"]
     number = lambda x: "—" if x is None else f"{x:.3f}"  # noqa: E731
     console.print(
@@ -523,11 +537,14 @@ def print_summary(s: dict[str, Any]) -> None:
 
 
 def main() -> None:
-    """Console-script entry point."""
+    """Console-script entry point: a user's mistake is one line on stderr and its exit code, never a traceback."""
     try:
         app()
     except KeyboardInterrupt:
         sys.exit(130)
+    except CommnavError as exc:
+        typer.echo(f"commnav: error: {exc}", err=True)
+        sys.exit(exc.exit_code)
 
 
 if __name__ == "__main__":

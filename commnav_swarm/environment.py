@@ -54,23 +54,46 @@ class Environment:
             return env
         robots = np.array([r.position_m for r in s.robots])
         radii = np.array([r.radius_m for r in s.robots])
-        # Prefer a disc that holds the whole sweet-spot ring around the target's start (the paper assumes the sweet
-        # spot stays clear of obstacles and the boundary); fall back to holding the target start only.
-        ring_m = s.sensing.sweet_spot_radius_m + float(radii.max())
-        centers = np.vstack([robots, s.target.position_m])
-        try:
-            disc = safe_disc(
+        # The paper assumes the robots' start and the whole trajectory of the target lie in the safe region, and that
+        # the sweet spot does too: the disc must hold every robot and the sweet-spot ring (r_s plus a robot's radius)
+        # around every point of the target's path. Only navigation.partial_ring_ok allows a disc that holds the
+        # path itself but cuts the ring (then reported as such in the summary).
+        path = ring_extremes_m(target_path_m(s))
+        ring_m = ring_radius_m(s)
+        centers = np.vstack([robots, path])
+        with_ring = (centers, np.append(radii, np.full(len(path), ring_m)))
+        path_only = (centers, np.append(radii, np.zeros(len(path))))
+
+        def find(alternatives: list[tuple[np.ndarray, np.ndarray]]) -> SafeDisc:
+            return safe_disc(
                 channel.grid.points_m,
                 channel.grid.resolution_m,
                 safe,
                 s.workspace.radius_m,
                 np.array([o.center_m for o in s.obstacles]).reshape(-1, 2),
                 np.array([o.radius_m for o in s.obstacles]),
-                [(centers, np.append(radii, ring_m)), (centers, np.append(radii, 0.0))],
+                alternatives,
                 DISC_CLEARANCE_M,
             )
+
+        try:
+            disc = find([with_ring, path_only] if s.navigation.partial_ring_ok else [with_ring])
         except NoSafeDiscError as exc:
-            raise ScenarioError(str(exc)) from None
+            if s.navigation.partial_ring_ok:
+                raise ScenarioError(str(exc)) from None
+            try:
+                best = find([path_only])
+            except NoSafeDiscError as exc2:
+                raise ScenarioError(str(exc2)) from None
+            reach = float(np.linalg.norm(path - np.array(best.center_m), axis=1).max())
+            raise ScenarioError(
+                f"the sweet-spot ring (r_s = {s.sensing.sweet_spot_radius_m:g} m plus a robot radius, {ring_m:g} m) "
+                f"around the target's path does not fit in the safe disc: the largest safe disc holding the robots "
+                f"and the target's path has centre ({best.center_m[0]:.1f}, {best.center_m[1]:.1f}) m and radius "
+                f"{best.radius_m:.1f} m, and the target comes within {best.radius_m - reach:.1f} m of its edge "
+                f"(the ring needs {ring_m + DISC_CLEARANCE_M:g} m); move the target or the robots towards the base, "
+                "or set navigation.partial_ring_ok = true to plan with a disc that cuts the ring"
+            ) from None
         env = cls(s, channel, disc)
         env._require_trajectory_in_disc()
         return env
@@ -102,20 +125,7 @@ class Environment:
 
     @cached_property
     def target_motion(self) -> TargetMotion:
-        t = self.scenario.target
-        tr = t.trajectory
-        return TargetMotion(
-            kind=tr.kind,
-            start_m=t.position_m,
-            A=np.array(t.A, dtype=float),
-            Q_m2=np.array(t.Q_m2, dtype=float),
-            dt_s=self.scenario.dt_s,
-            center_m=tr.center_m,
-            period_s=tr.period_s,
-            waypoints_m=tr.waypoints_m,
-            speed_m_s=tr.speed_m_s,
-            loop=tr.loop,
-        )
+        return target_motion(self.scenario)
 
     @cached_property
     def prior(self) -> InfoState:
@@ -146,18 +156,81 @@ class Environment:
     def obstacle_radii_m(self) -> np.ndarray:
         return np.array([o.radius_m for o in self.scenario.obstacles], dtype=float)
 
+    @cached_property
+    def holds_sweet_spot_ring(self) -> bool:
+        """The safe disc holds the sweet-spot ring around every point of the target's path (always, unless the
+        scenario sets ``navigation.partial_ring_ok``)."""
+        path = target_path_m(self.scenario)
+        reach = np.linalg.norm(path - np.array(self.disc.center_m), axis=1).max()
+        return bool(reach + ring_radius_m(self.scenario) < self.disc.radius_m)
+
     def _require_trajectory_in_disc(self) -> None:
-        m = self.target_motion
-        if m.kind == "model":
-            return
         center = np.array(self.disc.center_m)
-        for step in range(0, self.scenario.steps + 1, max(1, self.scenario.steps // 256)):
-            x = scripted_position(m, step)
-            if np.linalg.norm(x - center) >= self.disc.radius_m:
-                raise ScenarioError(
-                    f"target.trajectory leaves the safe disc (centre {self.disc.center_m}, radius "
-                    f"{self.disc.radius_m:.1f} m) at step {step}, x = ({x[0]:.1f}, {x[1]:.1f}) m"
-                )
+        path = target_path_m(self.scenario)
+        outside = np.linalg.norm(path - center, axis=1) >= self.disc.radius_m
+        if outside.any():
+            x = path[int(np.argmax(outside))]
+            raise ScenarioError(
+                f"target.trajectory leaves the safe disc (centre {self.disc.center_m}, radius "
+                f"{self.disc.radius_m:.1f} m) at x = ({x[0]:.1f}, {x[1]:.1f}) m"
+            )
+        if not self.scenario.navigation.partial_ring_ok and not self.holds_sweet_spot_ring:
+            raise ScenarioError(
+                f"the sweet-spot ring ({ring_radius_m(self.scenario):g} m around the target's path) leaves the safe "
+                f"disc (centre {self.disc.center_m}, radius {self.disc.radius_m:.1f} m); set "
+                "navigation.partial_ring_ok = true to allow it"
+            )
+
+
+def target_motion(s: Scenario) -> TargetMotion:
+    """The target's motion model (Eq. 3, or a scripted path) as the scenario gives it."""
+    t = s.target
+    tr = t.trajectory
+    return TargetMotion(
+        kind=tr.kind,
+        start_m=t.position_m,
+        A=np.array(t.A, dtype=float),
+        Q_m2=np.array(t.Q_m2, dtype=float),
+        dt_s=s.dt_s,
+        center_m=tr.center_m,
+        period_s=tr.period_s,
+        waypoints_m=tr.waypoints_m,
+        speed_m_s=tr.speed_m_s,
+        loop=tr.loop,
+    )
+
+
+def ring_radius_m(s: Scenario) -> float:
+    """How far from the target a robot's body reaches on the sweet spot: r_s plus the largest robot radius."""
+    return s.sensing.sweet_spot_radius_m + max(r.radius_m for r in s.robots)
+
+
+def target_path_m(s: Scenario) -> np.ndarray:
+    """Points of the target's scripted path over the run, (P, 2): every step for short runs, at most 512 evenly
+    spread steps (plus the last) for long ones; only the start for ``model`` (a random walk has no path to plan
+    for)."""
+    t = s.target
+    if t.trajectory.kind == "model":
+        return np.array([t.position_m], dtype=float)
+    motion = target_motion(s)
+    steps = sorted({*range(0, s.steps + 1, max(1, s.steps // 512)), s.steps})
+    return np.array([scripted_position(motion, k) for k in steps])
+
+
+def ring_extremes_m(path_m: np.ndarray) -> np.ndarray:
+    """The points of a path that can be farthest from any centre: the vertices of its convex hull (the path itself
+    when it is too small or flat for a hull). Keeps the safe-disc search to a handful of required discs."""
+    unique = np.unique(np.round(path_m, 6), axis=0)
+    if len(unique) < 3:
+        return unique
+    from scipy.spatial import ConvexHull, QhullError  # only where a disc is searched for (not in the nodes)
+
+    try:
+        return unique[ConvexHull(unique).vertices]
+    except QhullError:  # collinear: the two ends along the line are the extremes
+        axis = unique[-1] - unique[0]
+        order = np.argsort(unique @ axis)
+        return unique[[order[0], order[-1]]]
 
 
 def channel_params(s: Scenario) -> ChannelParams:

@@ -9,18 +9,31 @@ N_b[k], N_j[k]); node events such as rejected garbage are kept beside it but not
 from __future__ import annotations
 
 import hashlib
+import json
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from commnav_swarm import metrics
 from commnav_swarm.environment import Environment
-from commnav_swarm.keys import BASE, WORLD, node_robot
-from commnav_swarm.messages import Estimate, LinkBatch, LinkDecision, Message, NodeEvent, RobotReport, Tick
+from commnav_swarm.keys import BASE, RECORDER, WORLD, node_robot
+from commnav_swarm.messages import (
+    ROBOT_LOST,
+    RUN_COMPLETE,
+    STOPPED,
+    Estimate,
+    LinkBatch,
+    LinkDecision,
+    Message,
+    NodeEvent,
+    RobotReport,
+    Tick,
+)
 from commnav_swarm.model.channel import BASE_NODE as BASE_CODE
-from commnav_swarm.model.workspace import clearances_m
 
 KINDS = ("meas", "info", "ctrl", "beacon")
+
 UPLINK_KINDS = ("meas", "info")
 
 
@@ -37,10 +50,12 @@ class History:
     covariance_m2: np.ndarray  # (K, 2, 2)
     connected: np.ndarray  # (K, N) N_b[k]
     controlled: np.ndarray  # (K, N) moved by a navigation function (not random search)
+    shielded: np.ndarray  # (K, N) the safety shield shortened the robot's step
     neighbours: np.ndarray  # (K, N, N) N_j[k]: row j holds robot j's neighbours
     local_estimate_m: np.ndarray  # (K, N, 2) decentralized x̂_j[k|k]
     links: dict[str, np.ndarray]  # one row per decision: step, src, dst, kind, mean_snr_db, snr_db, delivered
     events: list[NodeEvent] = field(default_factory=list)
+    rejected_recorded: dict[str, int] = field(default_factory=dict)  # reason → inputs the recorder filed as rejected
 
     @property
     def steps(self) -> int:
@@ -61,6 +76,7 @@ class History:
             "covariance_m2": self.covariance_m2,
             "connected": self.connected,
             "controlled": self.controlled,
+            "shielded": self.shielded,
             "neighbours": self.neighbours,
             "local_estimate_m": self.local_estimate_m,
         }
@@ -98,6 +114,11 @@ class HistoryBuilder:
         self.reports: dict[tuple[int, int], RobotReport] = {}
         self.links: list[LinkDecision] = []
         self.events: list[NodeEvent] = []
+        self.rejected_recorded: dict[str, int] = {}
+
+    def observe_rejected(self, reason: str) -> None:
+        """Count one input the recorder filed under ``/_rejected`` (by its reason)."""
+        self.rejected_recorded[reason] = self.rejected_recorded.get(reason, 0) + 1
 
     def observe(self, key: str, msg: Message) -> None:
         """Take one message (the key is not needed: every message says what it is)."""
@@ -112,8 +133,23 @@ class HistoryBuilder:
         elif isinstance(msg, NodeEvent):
             self.events.append(msg)
 
+    def complete_steps(self) -> int:
+        """How many steps 0..K−1 closed: ticks from 0 without a gap, the last one only if the world announced the
+        end of the run or every robot of its roster reported. An interrupted run, or a recovered file, ends on the
+        last complete step instead of one whose reports were cut off."""
+        K = 0
+        while K in self.ticks:
+            K += 1
+        if K == 0:
+            return 0
+        ended = any(e.event == RUN_COMPLETE and e.sender == WORLD and e.step >= K for e in self.events)
+        last = self.ticks[K - 1]
+        if ended or all((K - 1, j) in self.reports for j in last.robots):
+            return K
+        return K - 1
+
     def finish(self) -> History:
-        K = (max(self.ticks) + 1) if self.ticks else 0
+        K = self.complete_steps()
         n = self.n
         nan2 = np.full((K, 2), np.nan)
         t_s = np.full(K, np.nan)
@@ -124,9 +160,12 @@ class HistoryBuilder:
         cov = np.full((K, 2, 2), np.nan)
         connected = np.zeros((K, n), dtype=bool)
         controlled = np.zeros((K, n), dtype=bool)
+        shielded = np.zeros((K, n), dtype=bool)
         neighbours = np.zeros((K, n, n), dtype=bool)
         local = np.full((K, n, 2), np.nan)
         for k, t in self.ticks.items():
+            if k >= K:
+                continue
             t_s[k] = t.t_s
             target[k] = t.target_m
             for j, p in zip(t.robots, t.positions_m, strict=True):
@@ -141,6 +180,7 @@ class HistoryBuilder:
             if k < K:
                 positions[k + 1, j] = r.position_m
                 controlled[k, j] = r.controlled
+                shielded[k, j] = r.shielded
                 neighbours[k, j, list(r.neighbours)] = True
                 if r.estimate_m is not None:
                     local[k, j] = r.estimate_m
@@ -154,10 +194,12 @@ class HistoryBuilder:
             covariance_m2=cov,
             connected=connected,
             controlled=controlled,
+            shielded=shielded,
             neighbours=neighbours,
             local_estimate_m=local,
             links=_link_arrays([d for d in self.links if d.step < K]),
             events=list(self.events),
+            rejected_recorded=dict(self.rejected_recorded),
         )
 
 
@@ -192,33 +234,28 @@ def _link_arrays(decisions: list[LinkDecision]) -> dict[str, np.ndarray]:
 
 
 def summary(h: History) -> dict[str, Any]:
-    """The run's JSON summary (the keys of ``commnav sim --json``)."""
+    """The run's JSON summary (the keys of ``commnav sim --json``); every figure is defined in
+    :mod:`commnav_swarm.metrics`."""
     s = h.env.scenario
     K = h.steps
     r_s = s.sensing.sweet_spot_radius_m
     final_q = h.positions_m[K] if K else h.positions_m[0]
     final_x = h.target_m[K - 1] if K else np.asarray(s.target.position_m)
-    sweet = np.abs(np.linalg.norm(final_q - final_x, axis=1) - r_s)
-    up = h.uplink_delivered()
-    alive_steps = np.maximum(h.alive.sum(axis=0), 1)
-    second = slice(K // 2, K)
-    err = np.linalg.norm(h.estimate_m[second] - h.target_m[second], axis=1)
-    radii = h.env.robot_radii_m
-    clearance = np.inf
-    for k in range(K + 1):
-        ok = ~np.isnan(h.positions_m[k, :, 0])
-        if ok.any():
-            clearance = min(
-                clearance,
-                clearances_m(
-                    h.positions_m[k, ok],
-                    radii[ok],
-                    h.env.obstacle_centers_m,
-                    h.env.obstacle_radii_m,
-                    s.workspace.radius_m,
-                ),
-            )
-    lost = sorted({int(e.node) for e in h.events if e.event == "robot_lost" and e.sender == WORLD and e.node.isdigit()})
+    errors = metrics.sweet_spot_errors_m(h.positions_m[1:], h.target_m, r_s)  # (K, N)
+    final_error = errors[K - 1] if K else metrics.sweet_spot_errors_m(h.positions_m[:1], final_x[None], r_s)[0]
+    whole, alive_only = metrics.connected_fractions(h.uplink_delivered(), h.alive)
+    disc = h.env.disc
+    clearance = metrics.min_clearance_m(
+        h.positions_m,
+        h.env.robot_radii_m,
+        h.env.obstacle_centers_m,
+        h.env.obstacle_radii_m,
+        s.workspace.radius_m,
+        disc.center_m,
+        disc.radius_m,
+    )
+    searching = (~h.controlled & h.alive).sum(axis=0) if s.mode == "centralized" else np.zeros(h.robots, int)
+    lost = sorted({int(e.node) for e in h.events if e.event == ROBOT_LOST and e.sender == WORLD and e.node.isdigit()})
     return {
         "scenario": s.name,
         "mode": s.mode,
@@ -227,24 +264,48 @@ def summary(h: History) -> dict[str, Any]:
         "robots": h.robots,
         "sweet_spot_radius_m": r_s,
         "final": {
-            "sweet_spot_error_m": _floats(sweet),
+            "sweet_spot_error_m": _floats(final_error),
             "positions_m": [_floats(p) for p in final_q],
             "target_m": _floats(final_x),
             "estimate_m": _floats(h.estimate_m[K - 1]) if K else None,
         },
-        "connected_fraction": _floats(up.sum(axis=0) / alive_steps),
-        "min_clearance_m": _finite(clearance),
-        "rmse_m": _finite(np.sqrt(np.nanmean(err**2))) if err.size and not np.isnan(err).all() else None,
-        "safe_disc": {"center_m": list(h.env.disc.center_m), "radius_m": h.env.disc.radius_m},
+        "steps_planned": s.steps,
+        "connected_fraction": _floats(whole),
+        "connected_fraction_alive": _floats(alive_only),
+        "min_clearance_m": clearance,
+        "rmse_m": metrics.estimation_rmse_m(h.estimate_m, h.target_m),
+        "convergence_step": metrics.convergence_step(errors, r_s),
+        "time_avg_sweet_spot_error_m": metrics.time_averaged_error_m(errors),
+        "random_search_steps": [int(n) for n in searching],
+        "shield_activations": [int(n) for n in h.shielded.sum(axis=0)],
+        "safe_disc": {
+            "center_m": list(disc.center_m),
+            "radius_m": disc.radius_m,
+            "holds_sweet_spot_ring": h.env.holds_sweet_spot_ring,
+        },
         "packets": {"sent": int(h.links["delivered"].size), "delivered": int(h.links["delivered"].sum())},
         "lost_robots": lost,
+        "rejected": rejected_inputs(h.events, h.rejected_recorded),
         "history_sha256": h.digest(),
     }
 
 
-def _finite(x: float) -> float | None:
-    """A JSON-safe number: None where nothing was measured (an empty run has no clearance or error)."""
-    return float(x) if np.isfinite(x) else None
+def rejected_inputs(events: list[NodeEvent], recorded: dict[str, int]) -> dict[str, dict[str, int]]:
+    """Node → reason → count of the inputs each node rejected, from the nodes' ``stopped`` events, and under
+    ``recorder`` what the recording filed under ``/_rejected``; empty for an in-process run."""
+    out: dict[str, dict[str, int]] = {RECORDER: dict(sorted(recorded.items()))} if recorded else {}
+    for e in events:
+        if e.event != STOPPED or e.sender != e.node:
+            continue
+        try:
+            detail = json.loads(e.detail)
+            counts = detail.get("rejected", {})
+            clean = {str(reason): int(n) for reason, n in counts.items() if int(n) > 0}
+        except (ValueError, TypeError, AttributeError):
+            continue  # a stopped event is checked at the edge; a malformed detail is not a count
+        if clean and e.node != RECORDER:
+            out[e.node] = clean
+    return dict(sorted(out.items()))
 
 
 def _floats(a: np.ndarray) -> list[float | None]:

@@ -114,6 +114,7 @@ class RobotReport(Message, kw_only=True):
     controlled: bool
     neighbours: tuple[RobotId, ...]
     estimate_m: Point | None = None
+    shielded: bool = False  # the safety shield shortened this step (a body the planner did not know was near)
 
 
 PacketMessage = Measurement | LocalEstimate | Control | Beacon
@@ -171,6 +172,13 @@ class NodeEvent(Message, kw_only=True):
     detail: str = ""
 
 
+RUN_COMPLETE = "run_complete"
+"""NodeEvent of the world, at step K: every step of the run closed."""
+ROBOT_LOST = "robot_lost"
+"""NodeEvent of the world: a robot left the roster (its process died or stalled)."""
+STOPPED = "stopped"
+"""A node's last NodeEvent; its detail is a JSON object with the node's published count and rejected inputs."""
+
 MESSAGE_TYPES: tuple[type[Message], ...] = (
     Tick,
     Measurement,
@@ -185,6 +193,9 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     LinkBatch,
     NodeEvent,
 )
+
+JSON_SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
+"""The dialect of every JSON Schema the project writes (msgspec emits 2020-12: ``prefixItems`` for tuples)."""
 
 M = TypeVar("M", bound=Message)
 _encoder = msgspec.json.Encoder()

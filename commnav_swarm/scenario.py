@@ -22,6 +22,8 @@ from typing import Annotated, Any, Literal, get_args, get_origin, get_type_hints
 
 import msgspec
 
+from commnav_swarm.errors import UsageError
+
 PositiveFloat = Annotated[float, msgspec.Meta(gt=0.0)]
 NonNegativeFloat = Annotated[float, msgspec.Meta(ge=0.0)]
 Point = tuple[float, float]
@@ -35,8 +37,8 @@ ALIASES: dict[str, tuple[str, ...]] = {
 }
 
 
-class ScenarioError(ValueError):
-    """A scenario that cannot run; the message names the field (dotted path) and what was expected."""
+class ScenarioError(UsageError):
+    """A scenario that cannot run; the message names the field (dotted path) and what was expected (exit code 2)."""
 
 
 class _Struct(msgspec.Struct, forbid_unknown_fields=True, kw_only=True, frozen=True):
@@ -137,6 +139,9 @@ class Navigation(_Struct, kw_only=True):
     collision_range_m: PositiveFloat = 6.0  # d_ij of Eq. 15; must lie in (r_i + r_j, 2 r_s)
     gain: PositiveFloat = 0.2  # μ₀ of the gain-scheduled law u = −μ₀ (∇J − (J/κ)∇log β)
     max_step_m: PositiveFloat = 0.5  # 2 m/s at the default 0.25 s step
+    # The paper assumes the sweet-spot ring stays in the safe region; a scenario whose ring (around the target's
+    # whole path) leaves the safe disc is rejected unless this is set, and then the summary says the disc cuts it.
+    partial_ring_ok: bool = False
     search_step_m: PositiveFloat = 0.5  # random-search step length
 
 
@@ -164,7 +169,31 @@ def load(source: str | Path = DEFAULT_PRESET, overrides: list[str] | tuple[str, 
     raw = _read_tree(source, seen=())
     for item in overrides:
         _apply_override(raw, item)
-    return from_builtins(raw)
+    try:
+        return from_builtins(raw)
+    except ScenarioError as exc:
+        raise ScenarioError(_blame(str(exc), overrides)) from None
+
+
+def _dotted(path: str) -> str:
+    """``robots[2].radius_m`` and ``robots.2.radius_m`` alike → ``robots.2.radius_m``."""
+    return path.replace("[", ".").replace("]", "").strip(".")
+
+
+def _blame(message: str, overrides: list[str] | tuple[str, ...]) -> str:
+    """Name the ``--set`` item (as the user typed it) that a field error comes from, if one does."""
+    where, _, text = message.partition(": ")
+    path = "" if where == "scenario" else _dotted(where)
+    unknown = re.fullmatch(r"Object contains unknown field (\S+)", text)
+    if unknown:
+        path = f"{path}.{unknown.group(1)}".strip(".")
+        text = f"{path} is not a scenario field"
+    for item in reversed(overrides):  # the last override of a field is the one that counts
+        typed = item.partition("=")[0].strip()
+        for target in map(_dotted, ALIASES.get(typed, (typed,))):
+            if path and (target == path or target.startswith(path + ".")):
+                return f"override {item!r}: {text if unknown else f'{typed}: {text}'}"
+    return message
 
 
 def from_builtins(raw: dict[str, Any]) -> Scenario:

@@ -26,13 +26,20 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import zenoh
+
 from commnav_swarm import scenario as scenario_mod
+from commnav_swarm.bus.endpoints import check_listen, check_reachable, parse_endpoint
 from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions
 from commnav_swarm.environment import Environment, save_disc
+from commnav_swarm.errors import UsageError
 from commnav_swarm.health import Heartbeat
 from commnav_swarm.keys import BASE, CHANNEL, RECORDER, WORLD, Keys, robot_node
 from commnav_swarm.live_view import LiveView, LiveViewUnavailable, require_sdk
-from commnav_swarm.messages import Estimate, NodeEvent, RejectedMessage, Tick, decode
+from commnav_swarm.messages import ROBOT_LOST, Estimate, NodeEvent, RejectedMessage, Tick, decode
+from commnav_swarm.metrics import step_sweet_spot_errors_m
+from commnav_swarm.options import check_run_options
+from commnav_swarm.paths import output_file
 from commnav_swarm.runs import resolve
 from commnav_swarm.security import identity, make_certs, write_profile
 
@@ -61,6 +68,15 @@ class UpOptions:
     secure: bool = False  # mutual TLS on every link and per-node access control at the router
     certs: Path | None = None  # the PKI for --secure (default: a development CA made for this run)
     foxglove: str | None = None  # "[HOST:]PORT": serve a live Foxglove view of the run (commnav_swarm.live_view)
+
+    def __post_init__(self) -> None:
+        check_run_options(self.clock, self.rate_hz, self.phase_timeout_s)
+        if self.listen and self.connect:
+            raise UsageError("--listen starts a local router and --connect uses an existing one: give one of them")
+        if self.listen:
+            parse_endpoint(self.listen, "--listen")
+        if self.connect:
+            parse_endpoint(self.connect, "--connect")
 
 
 @dataclass
@@ -144,7 +160,13 @@ class Supervisor:
         )
         self.env = Environment.build(self.scn)
         stamp = time.strftime("%Y%m%d-%H%M%S")
-        self.record = Path(opts.record or Path("runs") / f"{self.scn.name}-seed{self.scn.seed}-{stamp}.mcap")
+        self.record = output_file(
+            Path(opts.record or Path("runs") / f"{self.scn.name}-seed{self.scn.seed}-{stamp}.mcap"), "--record"
+        )
+        if opts.listen:
+            check_listen(opts.listen)
+        if opts.connect:
+            check_reachable(opts.connect)
         self.logs = self.record.with_suffix(".logs")
         self.keys = Keys(opts.swarm)
         self.children: list[Child] = []
@@ -179,7 +201,7 @@ class Supervisor:
             "--phase-timeout",
             str(o.phase_timeout_s),
         ]
-        if o.rate_hz:
+        if o.rate_hz is not None:
             cmd += ["--rate", str(o.rate_hz)]
         config = self.node_configs.get(identity(name)) if o.secure else o.zenoh_config
         if config:
@@ -229,6 +251,18 @@ class Supervisor:
                 c.returncode = c.process.returncode
                 ended.append(c)
         return ended
+
+    def record_is_finished(self) -> bool:
+        from commnav_swarm.recording.mcap_log import is_finished
+
+        return is_finished(self.record)
+
+    def rescue_hint(self) -> str:
+        fixed = self.record.with_name(self.record.stem + "-recovered.mcap")
+        return (
+            f"the recording {self.record} is unfinished: `commnav log recover {self.record} {fixed}` rescues "
+            "every complete chunk"
+        )
 
     # --- monitoring --------------------------------------------------------------------------------------------
 
@@ -299,6 +333,12 @@ class Supervisor:
         except LiveViewUnavailable as exc:
             self.failures.append(str(exc))
             interrupted = True
+        except zenoh.ZError as exc:  # e.g. the port was taken between the check and the router's start
+            where = (
+                f"--connect {self.opts.connect}" if self.opts.connect else f"--listen {self.opts.listen or endpoint}"
+            )
+            self.failures.append(f"could not open the Zenoh session ({where}): {exc}")
+            interrupted = True
         finally:
             self.terminate_all()
             self.close_sessions()
@@ -319,6 +359,8 @@ class Supervisor:
                 why = f"{c.role}{'' if c.name == c.role else ' ' + c.name} {describe_exit(c.returncode)}"
                 tail = last_lines(c.log_path)
                 self.failures.append(f"{why}{': ' + tail if tail else ''}")
+                if c.role == RECORDER and not self.record_is_finished():
+                    self.failures.append(self.rescue_hint())
                 if c.role in CORE_ROLES:
                     return False
             if recorder.returncode == 0:
@@ -349,6 +391,9 @@ class Supervisor:
             result["mcap"] = str(self.record)
         except Exception as exc:
             self.failures.append(f"could not read {self.record}: {exc}")
+            hint = self.rescue_hint()
+            if self.record.is_file() and hint not in self.failures:
+                self.failures.append(hint)
         lost = [f for f in self.failures if f != "interrupted"]
         if interrupted:
             code = 130 if "interrupted" in self.failures else 1
@@ -370,20 +415,22 @@ class Progress:
         self.connected = 0
         self.reports = 0
         self.sweet_error_m = float("nan")
+        self.target_m: tuple[float, float] | None = None
         self.lost: list[str] = []
 
     def observe(self, event: Tick | Estimate | NodeEvent) -> bool:
         if isinstance(event, Tick):
             self.step = event.step + 1
-            x, y = event.target_m
-            errors = [abs(((px - x) ** 2 + (py - y) ** 2) ** 0.5 - self.r_s) for px, py in event.positions_m]
-            self.sweet_error_m = sum(errors) / len(errors) if errors else float("nan")
+            if self.target_m is not None:  # this tick's positions are where step k−1's moves took the robots
+                errors = step_sweet_spot_errors_m(event.positions_m, self.target_m, self.r_s)
+                self.sweet_error_m = sum(errors) / len(errors) if errors else float("nan")
+            self.target_m = event.target_m
             return True
         if isinstance(event, Estimate):
             self.connected += len(event.connected)
             self.reports += self.robots
             return False
-        if event.event == "robot_lost":
+        if event.event == ROBOT_LOST:
             self.lost.append(event.node)
             return True
         return False

@@ -65,18 +65,23 @@ def test_report_refuses_a_file_that_is_not_a_recording(tmp_path: Path) -> None:
 SWEEP = ["sweep", "--scenario", "fig4", "--vary", "channel.rician_k=0,16", "--runs", "3", "--steps", "60"]
 
 
+# A valid field value whose run cannot start: a 28 m sweet-spot ring does not fit in the safe disc (a failure found
+# when the run builds its maps, not when the sweep checks its values).
+RING = "sensing.sweet_spot_radius_m"
+
+
 def test_sweep_is_deterministic_tidy_and_reports_failing_runs(tmp_path: Path) -> None:
-    a = commnav(*SWEEP, "--vary", "robots[0].radius_m=2,-1", "--jobs", "2", "--out", str(tmp_path / "a"))
-    b = commnav(*SWEEP, "--vary", "robots[0].radius_m=2,-1", "--jobs", "1", "--out", str(tmp_path / "b"))
+    a = commnav(*SWEEP, "--vary", f"{RING}=10,28", "--jobs", "2", "--out", str(tmp_path / "a"))
+    b = commnav(*SWEEP, "--vary", f"{RING}=10,28", "--jobs", "1", "--out", str(tmp_path / "b"))
     assert a.returncode == 3 and b.returncode == 3  # finished, with failed runs reported
-    assert "robots[0].radius_m=-1" in a.stderr and "expected float > 0.0" in a.stderr
+    assert f"{RING}=28" in a.stderr and "sweet-spot ring" in a.stderr
     rows = read_csv(tmp_path / "a" / "results.csv")
     assert rows == read_csv(tmp_path / "b" / "results.csv")  # same seeds, same results, whatever the parallelism
-    assert set(CSV_COLUMNS) | {"channel.rician_k", "robots[0].radius_m"} <= rows[0].keys()
-    assert len(rows) == 2 * 3 * 4  # K values × runs × robots (the radius −1 runs failed)
+    assert set(CSV_COLUMNS) | {"channel.rician_k", RING} <= rows[0].keys()
+    assert len(rows) == 2 * 3 * 4  # K values × runs × robots (the r_s = 28 runs failed)
     failures = read_csv(tmp_path / "a" / "failures.csv")
-    assert len(failures) == 2 * 3 and {f["robots[0].radius_m"] for f in failures} == {"-1"}
-    assert all("radius_m" in f["error"] for f in failures)
+    assert len(failures) == 2 * 3 and {f[RING] for f in failures} == {"28"}
+    assert all("sweet-spot ring" in f["error"] for f in failures)
     assert {r["seed"] for r in rows if r["run"] == "1"} == {rows[4]["seed"]}  # one seed per run index
     png_size(tmp_path / "a" / "sweep.png")
 

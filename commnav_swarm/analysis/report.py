@@ -28,6 +28,7 @@ from matplotlib.colors import ListedColormap
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle
 
+from commnav_swarm import metrics
 from commnav_swarm.history import BASE_CODE, History, summary
 from commnav_swarm.model.linalg2 import largest_eigenvalue
 
@@ -242,12 +243,13 @@ def plot_tracking(h: History, title: str | None = None) -> plt.Figure:
     top.set_title(title or f"{h.env.scenario.name}: tracking")
     r_s = h.env.scenario.sensing.sweet_spot_radius_m
     colors = _robot_colors(h.robots)
+    errors = metrics.sweet_spot_errors_m(h.positions_m[1:], h.target_m, r_s)
     for j in range(h.robots):
-        d = np.abs(np.linalg.norm(h.positions_m[:-1, j, :] - h.target_m, axis=1) - r_s)
-        bottom.plot(t, d, color=colors[j], lw=1.2, label=f"robot {j}")
-    bottom.axhline(0.05 * r_s, color="0.4", ls=":", lw=1, label="5 % of r_s")
+        bottom.plot(t, errors[:, j], color=colors[j], lw=1.2, label=f"robot {j}")
+    share = metrics.CONVERGENCE_SHARE
+    bottom.axhline(share * r_s, color="0.4", ls=":", lw=1, label=f"{100 * share:g} % of r_s (converged)")
     bottom.set_yscale("log")
-    bottom.set_ylabel("| ‖q_j − x‖ − r_s | (m)")
+    bottom.set_ylabel("| ‖q_j[k+1] − x[k]‖ − r_s | (m)")
     bottom.set_xlabel("time (s)")
     bottom.legend(loc="upper right", fontsize=7, ncol=2)
     return fig

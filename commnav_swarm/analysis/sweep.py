@@ -20,11 +20,13 @@ import subprocess
 import tempfile
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from itertools import product
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
+
+from commnav_swarm.errors import UsageError
 
 TRANSPORTS = ("inprocess", "zenoh")
 ROW_METRICS = ("connected_fraction", "final_sweet_spot_error_m", "rmse_m")
@@ -45,6 +47,22 @@ class SweepSpec:
     @property
     def keys(self) -> list[str]:
         return [k for k, _ in self.vary]
+
+    def check(self) -> None:
+        """Resolve the scenario of every combination of ``--vary`` values (with ``--set`` and ``--steps``; no maps
+        are built, so this is cheap), so that a wrong key or value stops the sweep with one UsageError naming it
+        before any run starts — never a sweep of failed runs."""
+        from commnav_swarm.runs import resolve
+        from commnav_swarm.scenario import ScenarioError
+
+        for point in points(replace(self, runs=1)):
+            try:
+                resolve(point.scenario, point_overrides(point))
+            except ScenarioError as exc:
+                message = str(exc)
+                for key, value in point.values:
+                    message = message.replace(f"override '{key}={value}'", f"--vary {key}={value}")
+                raise UsageError(message.replace("override '", "--set '")) from None
 
 
 @dataclass(frozen=True)
@@ -85,7 +103,7 @@ def parse_vary(items: list[str]) -> tuple[tuple[str, tuple[str, ...]], ...]:
         key, sep, values = item.partition("=")
         vals = tuple(v.strip() for v in values.split(",") if v.strip())
         if not sep or not key.strip() or not vals:
-            raise ValueError(f"--vary {item!r}: expected key=value1,value2,… e.g. channel.rician_k=0,2,16")
+            raise UsageError(f"--vary {item!r}: expected key=value1,value2,… e.g. channel.rician_k=0,2,16")
         out.append((key.strip(), vals))
     return tuple(out)
 
@@ -108,11 +126,17 @@ def points(spec: SweepSpec) -> list[Point]:
     ]
 
 
-def run_point(point: Point) -> dict[str, Any]:
-    """Run one point (in this process, or through the whole Zenoh process stack) and return its summary."""
+def point_overrides(point: Point) -> list[str]:
+    """The ``--set`` items that make a point's scenario: the sweep's own, the varied values, seed and steps."""
     overrides = [*point.overrides, *(f"{k}={v}" for k, v in point.values), f"seed={point.seed}"]
     if point.steps is not None:
         overrides.append(f"steps={point.steps}")
+    return overrides
+
+
+def run_point(point: Point) -> dict[str, Any]:
+    """Run one point (in this process, or through the whole Zenoh process stack) and return its summary."""
+    overrides = point_overrides(point)
     if point.transport == "zenoh":
         with tempfile.TemporaryDirectory() as tmp:
             cmd = ["commnav", "up", "--scenario", point.scenario, "--record", str(Path(tmp) / "run.mcap"), "--json"]

@@ -67,4 +67,6 @@ def shielded_step(
     spare = along * along + rho * rho - (px * px + py * py)
     to_edge = -along + math.sqrt(spare) if spare > 0.0 else 0.0
     limit = max(0.0, min(limit, STATIC_GAP_SHARE * to_edge))
+    if limit >= length:
+        return (ux, uy)  # not shortened: the step exactly as planned
     return (dx * limit, dy * limit)

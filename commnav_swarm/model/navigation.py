@@ -24,6 +24,16 @@ so the direction d = ∇J − (J/κ)∇log β is finite and well scaled for any 
 law u = −μ∇φ of the paper with the gain-scheduled μ[k] = μ₀ / c[k] (footnote 5 allows a time-varying gain) is
 u = −μ₀ d; each robot's step is then saturated at the maximum step length, which keeps it a descent direction of φ
 (a positive diagonal rescaling of −∇φ).
+
+**Safe discrete steps (beyond the paper).** The paper's guarantees are for continuous time; a discrete step of up to
+0.5 m can cross the barrier β = 0 (without a check a fig7 robot left the safe disc in 20 of 20 seeds). So
+:func:`safe_step` halves the step (backtracking on μ) until (a) every moved robot's proximity check — the same
+:func:`~commnav_swarm.model.motion.shielded_step` its safety shield applies — leaves the step unchanged against
+every body the planner knows (the robots in its function, the obstacles, the edge of the safe disc), which keeps
+every factor of β above a 10 cm margin, and (b) φ decreases at the same target estimate (tested on :func:`merit`,
+which orders configurations as φ does but does not round to 1 far from the goal). After
+``MAX_HALVINGS`` halvings the robot stands still. The shield then only acts for bodies the planner cannot see (a
+robot the base has lost, a neighbour whose beacon dropped).
 """
 
 from __future__ import annotations
@@ -32,6 +42,11 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
+
+from commnav_swarm.model.motion import ROBOT_GAP_SHARE, SAFETY_MARGIN_M, STATIC_GAP_SHARE, shielded_step
+
+MAX_HALVINGS = 12
+"""Backtracking halvings of a step before the robot stands still (0.5 m / 2¹² ≈ 0.1 mm)."""
 
 
 class CollisionError(ValueError):
@@ -190,6 +205,16 @@ def log_phi(t: NavTerms, kappa: float) -> float:
     return float(log_j - np.logaddexp(kappa * log_j, t.log_beta) / kappa)
 
 
+def merit(t: NavTerms, kappa: float) -> float:
+    """F = log J − (log β)/κ, which orders configurations exactly as φ does: φ^(−κ) = 1 + exp(−κF) (Eq. 16).
+
+    Far from the goal φ = 1 − O(β/J^κ) is 1 to machine precision, so a decrease of φ cannot be seen in φ itself;
+    F changes by O(1) there. d = ∇J − (J/κ)∇log β = J ∇F, so −d is a descent direction of F too."""
+    if t.J == 0.0:
+        return -np.inf
+    return float(np.log(t.J) - t.log_beta / kappa)
+
+
 def descent_direction(t: NavTerms, kappa: float) -> np.ndarray:
     """d = ∇J − (J/κ)∇log β, the gradient of φ up to its positive scalar factor c (module docstring)."""
     return t.grad_J - (t.J / kappa) * t.grad_log_beta
@@ -206,6 +231,88 @@ def controls(t: NavTerms, robots: np.ndarray, p: NavParams) -> np.ndarray:
     """Steps u = −μ₀ d for ``robots`` (rows in the same order), each saturated at ``max_step_m``."""
     u = -p.gain * descent_direction(t, p.kappa)[np.asarray(robots, dtype=np.intp)]
     return saturate(u, p.max_step_m)
+
+
+@dataclass(frozen=True, slots=True)
+class SafeStep:
+    """Steps for the controlled robots (rows in their order) and how many halvings they needed."""
+
+    u_m: np.ndarray
+    halvings: int
+
+
+def safe_step(
+    t: NavTerms,
+    q_m: np.ndarray,
+    radii_m: np.ndarray,
+    target_m: np.ndarray,
+    selves: np.ndarray,
+    pairs: np.ndarray,
+    robots: np.ndarray,
+    p: NavParams,
+    world: NavWorld,
+) -> SafeStep:
+    """u = −μ₀ d for ``robots``, saturated, then halved until it is safe and decreases φ (module docstring).
+
+    ``t`` are the terms at ``q_m`` for ``selves`` and ``pairs`` (as from :func:`terms`); the planner knows the
+    positions of the robots in ``selves`` and ``pairs`` only, and checks the step against those and ``world``.
+    """
+    robots = np.asarray(robots, dtype=np.intp)
+    u = controls(t, robots, p)
+    start = merit(t, p.kappa)
+    if not np.isfinite(start):  # J = 0: already at a minimum, nothing decreases φ
+        return SafeStep(np.zeros_like(u), 0)
+    pairs = np.asarray(pairs, dtype=np.intp).reshape(-1, 2)
+    known = np.unique(np.concatenate([np.asarray(selves, dtype=np.intp), pairs.ravel()]))
+    q = np.asarray(q_m, dtype=float)
+    for halvings in range(MAX_HALVINGS + 1):
+        if _passes_proximity_check(q, radii_m, u, robots, known, world):
+            moved = q.copy()
+            moved[robots] += u
+            try:
+                after = merit(terms(moved, radii_m, target_m, selves, pairs, p, world), p.kappa)
+            except CollisionError:
+                after = np.inf
+            if after < start:
+                return SafeStep(u, halvings)
+        u = 0.5 * u
+    return SafeStep(np.zeros_like(u), MAX_HALVINGS + 1)
+
+
+def _passes_proximity_check(
+    q: np.ndarray, radii: np.ndarray, u: np.ndarray, robots: np.ndarray, known: np.ndarray, world: NavWorld
+) -> bool:
+    """Would every robot's shield leave its step unchanged against the bodies the planner knows?
+
+    A vectorised pre-test skips the exact check where no body is near enough for the shield to bind: it can only
+    shorten a step of length L towards a body closer than margin + L / share, or towards the disc edge closer than
+    margin + L / share (shares from :mod:`~commnav_swarm.model.motion`)."""
+    lengths = np.sqrt((u * u).sum(axis=1))
+    reach = SAFETY_MARGIN_M + lengths / min(ROBOT_GAP_SHARE, STATIC_GAP_SHARE) + 1e-9
+    centers = world.obstacle_centers_m
+    for row, i in enumerate(robots):
+        if lengths[row] == 0.0:
+            continue
+        others = known[known != i]
+        gaps = [np.sqrt(((q[others] - q[i]) ** 2).sum(axis=1)) - radii[others] - radii[i]]
+        if len(centers):
+            gaps.append(np.sqrt(((centers - q[i]) ** 2).sum(axis=1)) - world.obstacle_radii_m - radii[i])
+        gaps.append(np.array([world.disc_radius_m - radii[i] - float(np.linalg.norm(q[i] - world.disc_center_m))]))
+        if float(np.concatenate(gaps).min()) > reach[row]:
+            continue
+        step = (float(u[row, 0]), float(u[row, 1]))
+        taken = shielded_step(
+            (float(q[i, 0]), float(q[i, 1])),
+            float(radii[i]),
+            step,
+            [(float(q[j, 0]), float(q[j, 1]), float(radii[j])) for j in others],
+            [(float(c[0]), float(c[1]), float(r)) for c, r in zip(centers, world.obstacle_radii_m, strict=True)],
+            (float(world.disc_center_m[0]), float(world.disc_center_m[1])),
+            world.disc_radius_m,
+        )
+        if taken != step:
+            return False
+    return True
 
 
 def saturate(u: np.ndarray, max_len_m: float) -> np.ndarray:

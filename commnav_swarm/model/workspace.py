@@ -107,24 +107,3 @@ def safe_disc(
         i for i, (c, r) in enumerate(zip(centers, radii, strict=True)) if np.linalg.norm(c - center) + r < r_c
     )
     return SafeDisc((float(center[0]), float(center[1])), r_c, inside)
-
-
-def clearances_m(
-    positions_m: np.ndarray,
-    radii_m: np.ndarray,
-    obstacle_centers_m: np.ndarray,
-    obstacle_radii_m: np.ndarray,
-    workspace_radius_m: float,
-) -> float:
-    """Smallest gap between any two robots, a robot and an obstacle, or a robot and the workspace edge [m]."""
-    q = np.asarray(positions_m, dtype=float)
-    r = np.asarray(radii_m, dtype=float)
-    gaps = [workspace_radius_m - np.linalg.norm(q, axis=1) - r]
-    if len(q) > 1:
-        i, j = np.triu_indices(len(q), 1)
-        gaps.append(np.linalg.norm(q[i] - q[j], axis=1) - r[i] - r[j])
-    oc = np.asarray(obstacle_centers_m, dtype=float).reshape(-1, 2)
-    if len(oc):
-        d = np.linalg.norm(q[:, None, :] - oc[None, :, :], axis=-1)
-        gaps.append((d - r[:, None] - np.asarray(obstacle_radii_m)[None, :]).ravel())
-    return float(min(np.min(g) for g in gaps))

@@ -11,13 +11,13 @@ from pathlib import Path
 from commnav_swarm.bus.zenoh_bus import ZenohOptions
 from commnav_swarm.environment import Environment
 from commnav_swarm.keys import WORLD, Keys
-from commnav_swarm.messages import Inbox, Tick
+from commnav_swarm.messages import RUN_COMPLETE, Inbox, Tick
 from commnav_swarm.nodes.inbox import InboxBuffer
 from commnav_swarm.nodes.runtime import Inbound, Liveness, NodeRuntime, Stopped
+from commnav_swarm.options import check_run_options
 from commnav_swarm.runs import prepare
 from commnav_swarm.scenario import Scenario
 
-CLOCKS = ("lockstep", "realtime")  # (the CLI spells these out to stay light to import)
 FUSE_SHARE = 0.4
 ACT_SHARE = 0.8
 """Real-time clock: fractions of the step period at which the base fuses and the robots act."""
@@ -45,6 +45,9 @@ class NodeOptions:
     record: Path | None = None  # recorder output
     disc_cache: Path | None = None  # the safe disc computed by the supervisor for this scenario
     robots: int | None = None  # resize the scenario's robot list (every node of a swarm must agree)
+
+    def __post_init__(self) -> None:
+        check_run_options(self.clock, self.rate_hz, self.phase_timeout_s)
 
     @property
     def keys(self) -> Keys:
@@ -99,7 +102,7 @@ class NodeLoop:
                 if msg.wall_time_s is not None and msg.period_s is not None:
                     self.periods[msg.step] = (msg.wall_time_s, msg.period_s)
         elif key == self.rt.keys.event(WORLD):
-            self.finished |= msg.event == "run_complete"
+            self.finished |= msg.event == RUN_COMPLETE
         else:
             self.on_message(item)
 

@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 from commnav_swarm.keys import RECORDER, WORLD
-from commnav_swarm.messages import NodeEvent, RejectedMessage, decode
+from commnav_swarm.messages import RUN_COMPLETE, STOPPED, NodeEvent, RejectedMessage, decode
 from commnav_swarm.nodes.common import NodeOptions
 from commnav_swarm.nodes.runtime import NodeRuntime
 from commnav_swarm.recording.mcap_log import McapLog
@@ -74,9 +74,9 @@ class RecorderNode:
             event = decode(payload, NodeEvent)
         except RejectedMessage:
             return
-        if event.event == "run_complete" and event.sender == WORLD:
+        if event.event == RUN_COMPLETE and event.sender == WORLD:
             self.complete_at = time.monotonic()
-        elif event.event == "stopped":
+        elif event.event == STOPPED:
             try:
                 self.published[event.sender] = int(json.loads(event.detail)["published"])
             except (ValueError, KeyError, TypeError):

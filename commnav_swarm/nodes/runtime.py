@@ -25,7 +25,7 @@ import zenoh
 from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions
 from commnav_swarm.health import Heartbeat
 from commnav_swarm.keys import Keys
-from commnav_swarm.messages import Message, NodeEvent, RejectedMessage
+from commnav_swarm.messages import STOPPED, Message, NodeEvent, RejectedMessage
 
 
 @dataclass(frozen=True, slots=True)
@@ -131,7 +131,7 @@ class NodeRuntime:
             return
         report = {"published": self.bus.published + 1, "rejected": dict(self.rejects), **(detail or {})}
         try:
-            self.event("stopped", self.name, json.dumps(report, sort_keys=True))
+            self.event(STOPPED, self.name, json.dumps(report, sort_keys=True))
         finally:
             self.bus.close()
             self.bus = None

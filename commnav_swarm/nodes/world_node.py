@@ -19,7 +19,7 @@ import time
 import msgspec
 
 from commnav_swarm.keys import BASE, CHANNEL, WORLD, node_robot, robot_node
-from commnav_swarm.messages import RobotReport
+from commnav_swarm.messages import ROBOT_LOST, RUN_COMPLETE, RobotReport
 from commnav_swarm.nodes.common import NodeLoop, NodeOptions, main_of
 from commnav_swarm.nodes.runtime import Inbound, Liveness
 from commnav_swarm.roles import world
@@ -86,7 +86,7 @@ class WorldNode(NodeLoop):
         self.state = world.without(self.state, robot)
         self.reports.pop(robot, None)
         self.rt.log.warning("robot %d lost at step %d: %s", robot, self.step, why)
-        self.rt.event("robot_lost", robot_node(robot), why, step=self.step)
+        self.rt.event(ROBOT_LOST, robot_node(robot), why, step=self.step)
 
     # --- the run -----------------------------------------------------------------------------------------------
 
@@ -135,7 +135,7 @@ class WorldNode(NodeLoop):
                 tick = msgspec.structs.replace(tick, wall_time_s=self.t0 + k * self.period_s, period_s=self.period_s)
             rt.publish(rt.keys.tick, tick)
             self.close_step(k)
-        rt.event("run_complete", WORLD, json.dumps({"steps": self.scn.steps}), step=self.scn.steps)
+        rt.event(RUN_COMPLETE, WORLD, json.dumps({"steps": self.scn.steps}), step=self.scn.steps)
         rt.log.info("run complete")
         return 0
 

@@ -11,15 +11,21 @@ Layout of a file:
   trail, never on the channel it claimed;
 * metadata ``commnav``: scenario (JSON), seed, software version, swarm, clock.
 
-Log time is the message's own time (step × dt), publish time the router's timestamp (or the receive time), and the
-sequence counts per channel. Chunks are small (256 kB) and flushed every half second, so a writer killed with
-SIGKILL loses at most the last half second; :func:`recover` rescues every complete chunk of such a file.
+Every schema declares its dialect (``$schema``, JSON Schema 2020-12), so a validator never has to guess it. One
+clock stamps every message: log and publish time are both the run time of the message's step (step × dt), and a
+rejected message gets the run time of the step the recording was at when it arrived — wall-clock times never mix
+in, so a file's time span is its run time. The wall-clock span of the ticks (router timestamps) is written as
+metadata ``commnav.wallclock`` when the file is finished, for throughput figures. The sequence counts per channel.
+Chunks are small (256 kB) and flushed every half second, so a writer killed with SIGKILL loses at most the last
+half second; :func:`recover` rescues every complete chunk of such a file.
 """
 
 from __future__ import annotations
 
 import base64
 import json
+import os
+import tempfile
 import time
 from collections import Counter
 from pathlib import Path
@@ -33,9 +39,19 @@ from mcap.writer import CompressionType, Writer
 from commnav_swarm import __version__
 from commnav_swarm import scenario as scenario_mod
 from commnav_swarm.environment import Environment
+from commnav_swarm.errors import DataError, UsageError
 from commnav_swarm.history import History, HistoryBuilder
 from commnav_swarm.keys import Keys
-from commnav_swarm.messages import MESSAGE_TYPES, NodeEvent, RejectedMessage, Tick, decode, json_schema
+from commnav_swarm.messages import (
+    JSON_SCHEMA_DIALECT,
+    MESSAGE_TYPES,
+    NodeEvent,
+    RejectedMessage,
+    Tick,
+    decode,
+    json_schema,
+)
+from commnav_swarm.paths import input_file, output_file
 from commnav_swarm.recording import foxglove_scene
 from commnav_swarm.recording.per_step import (
     METRICS_SCHEMA,
@@ -50,6 +66,7 @@ CHUNK_BYTES = 256 * 1024
 FLUSH_EVERY_S = 0.5
 REJECTED_TOPIC = "/_rejected"
 METADATA_NAME = "commnav"
+WALLCLOCK_METADATA = "commnav.wallclock"
 STEP_WINDOW = 8
 """Messages more than this many steps behind the latest tick are not recorded as valid (a replay, or garbage)."""
 SCHEMA_PREFIX = "commnav."
@@ -102,14 +119,16 @@ class McapLog:
         self._steps = StepAssembler(env)
         self._write(self._scene, 0, 0, json.dumps(foxglove_scene.static_scene(env, 0)).encode())
         self._last_tick = -1
+        self._tick_wall_ns: list[int] = []
         self._writer.flush()
         self._last_flush = time.monotonic()
         self.closed = False
 
     def _channel(self, topic: str, schema_name: str, schema: dict[str, Any]) -> int:
         if schema_name not in self._schemas:
+            declared = {"$schema": JSON_SCHEMA_DIALECT, **schema}
             self._schemas[schema_name] = self._writer.register_schema(
-                name=schema_name, encoding="jsonschema", data=json.dumps(schema).encode()
+                name=schema_name, encoding="jsonschema", data=json.dumps(declared).encode()
             )
         channel = self._writer.register_channel(
             topic=topic, message_encoding="json", schema_id=self._schemas[schema_name]
@@ -123,9 +142,8 @@ class McapLog:
         self._writer.add_message(channel_id=channel, log_time=log_ns, data=data, publish_time=publish_ns, sequence=seq)
 
     def write(self, key: str, payload: bytes, publish_ns: int | None = None) -> bool:
-        """Record one sample; returns whether it was a valid message of its key's type."""
-        now_ns = time.time_ns()
-        publish_ns = publish_ns or now_ns
+        """Record one sample; returns whether it was a valid message of its key's type. ``publish_ns`` (the
+        router's wall-clock timestamp) only feeds the ``commnav.wallclock`` metadata of the ticks."""
         topic = "/" + self.keys.relative(key)
         try:
             msg = self.keys.accept(key, payload, len(self.env.scenario.robots))
@@ -142,13 +160,16 @@ class McapLog:
                 "size": len(payload),
                 "head_b64": base64.b64encode(payload[:256]).decode(),
             }
-            self._write(self._rejected, now_ns, publish_ns, json.dumps(record).encode())
+            run_ns = max(self._last_tick, 0) * self.dt_ns
+            self._write(self._rejected, run_ns, run_ns, json.dumps(record).encode())
             self.counts[REJECTED_TOPIC] += 1
             return False
         channel = self._channels.get(topic)
         if channel is None:
             channel = self._channel(topic, SCHEMA_PREFIX + type(msg).__name__, json_schema(type(msg)))
-        self._write(channel, msg.step * self.dt_ns, publish_ns, bytes(payload))
+        self._write(channel, msg.step * self.dt_ns, msg.step * self.dt_ns, bytes(payload))
+        if isinstance(msg, Tick):
+            self._tick_wall_ns.append(publish_ns or time.time_ns())
         self.counts[topic] += 1
         for view in self._steps.add(msg):
             self._write_view(view)
@@ -186,6 +207,10 @@ class McapLog:
             return
         for view in self._steps.flush():
             self._write_view(view)
+        if self._tick_wall_ns:
+            first, last = min(self._tick_wall_ns), max(self._tick_wall_ns)
+            meta = {"ticks": str(len(self._tick_wall_ns)), "first_tick_ns": str(first), "last_tick_ns": str(last)}
+            self._writer.add_metadata(WALLCLOCK_METADATA, meta)
         self._writer.finish()
         self._file.close()
         self.closed = True
@@ -212,6 +237,8 @@ def read_history(path: Path, env: Environment | None = None) -> History:
             kind = TYPES_BY_SCHEMA.get(schema.name) if schema is not None else None
             if kind is not None:
                 builder.observe(channel.topic, decode(message.data, kind))
+            elif channel.topic == REJECTED_TOPIC:
+                builder.observe_rejected(str(json.loads(message.data).get("reason", "unknown")))
     return builder.finish()
 
 
@@ -243,62 +270,107 @@ def info(path: Path) -> dict[str, Any]:
     }
 
 
-def recover(src: Path, dst: Path) -> dict[str, int]:
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+"""The bytes an MCAP file starts and, once its writer finished it, ends with."""
+
+
+def is_finished(path: Path) -> bool:
+    """The file exists and ends with MCAP's closing magic (its writer finished it; else try :func:`recover`)."""
+    try:
+        with open(path, "rb") as f:
+            if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+                return False
+            f.seek(-len(MCAP_MAGIC), os.SEEK_END)
+            return f.read() == MCAP_MAGIC
+    except OSError:
+        return False
+
+
+def recover(src: Path, dst: Path, *, force: bool = False) -> dict[str, int]:
     """Copy every record of every complete chunk of ``src`` into a new, finished ``dst``.
 
     A writer killed mid-file leaves no summary or footer, which the indexed reader needs; a streaming read yields
     each chunk only once it has been read whole, so everything it yields is intact. Schema and channel ids are
     re-registered (complete files repeat them in their summary).
+
+    ``src`` is never written: a ``dst`` that is ``src`` (the same path, a hard link or a symlink to it) is refused,
+    and so is an existing ``dst`` unless ``force``. The copy goes to a temporary file beside ``dst`` that is renamed
+    only once it is complete and holds at least one message. Raises UsageError for unusable paths (including a
+    ``src`` that is not an MCAP file) and DataError when nothing could be recovered.
     """
+    src, dst = Path(src), Path(dst)
+    input_file(src, "recover: source")
+    with open(src, "rb") as f:
+        if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+            raise UsageError(f"recover: source {src}: not an MCAP file (no MCAP magic at its start)")
+    if dst.resolve() == src.resolve() or (dst.exists() and os.path.samefile(src, dst)):
+        raise UsageError(f"recover: destination {dst} is the source file itself; give a new path")
+    output_file(dst, "recover: destination", overwrite=force, force_flag="--force")
+    fd, tmp_name = tempfile.mkstemp(dir=dst.parent, prefix=f".{dst.name}.", suffix=".partial")
+    tmp = Path(tmp_name)
+    try:
+        with open(src, "rb") as f, os.fdopen(fd, "wb") as out:
+            copied, channels = _copy_complete_chunks(f, out)
+        if copied == 0:
+            raise DataError(f"recover: {src}: no complete chunk with a message in it; nothing was written")
+        os.chmod(tmp, 0o666 & ~_umask())  # as an ordinary new file (mkstemp makes it private)
+        os.replace(tmp, dst)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return {"messages": copied, "channels": channels}
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _copy_complete_chunks(f: BinaryIO, out: BinaryIO) -> tuple[int, int]:
+    """Stream ``f``'s records into a new MCAP writer on ``out``; stop at the first damaged record."""
     schemas: dict[int, int] = {0: 0}
     channels: dict[int, int] = {}
     copied = 0
-    with open(src, "rb") as f, open(dst, "wb") as out:
-        writer = Writer(out, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
-        started = False
-        try:
-            for record in StreamReader(f, skip_magic=False).records:
-                if isinstance(record, Header):
-                    writer.start(record.profile, record.library)
-                    started = True
-                    continue
-                if not started:
-                    writer.start(profile="", library=f"commnav-swarm {__version__} (recovered)")
-                    started = True
-                if isinstance(record, Schema) and record.id not in schemas:
-                    schemas[record.id] = writer.register_schema(record.name, record.encoding, record.data)
-                elif isinstance(record, Channel) and record.id not in channels:
-                    channels[record.id] = writer.register_channel(
-                        record.topic, record.message_encoding, schemas.get(record.schema_id, 0), record.metadata
-                    )
-                elif isinstance(record, Message) and record.channel_id in channels:
-                    writer.add_message(
-                        channels[record.channel_id], record.log_time, record.data, record.publish_time, record.sequence
-                    )
-                    copied += 1
-                elif isinstance(record, Metadata):
-                    writer.add_metadata(record.name, dict(record.metadata))
-                elif isinstance(record, Attachment):
-                    writer.add_attachment(
-                        record.log_time, record.create_time, record.name, record.media_type, record.data
-                    )
-                elif isinstance(record, Footer):
-                    break
-        except Exception:
-            pass
-        if not started:
-            writer.start(profile="", library=f"commnav-swarm {__version__} (recovered)")
-        writer.finish()
-    return {"messages": copied, "channels": len(channels)}
+    writer = Writer(out, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
+    started = False
+    try:
+        for record in StreamReader(f, skip_magic=False).records:
+            if isinstance(record, Header):
+                writer.start(record.profile, record.library)
+                started = True
+                continue
+            if not started:
+                writer.start(profile="", library=f"commnav-swarm {__version__} (recovered)")
+                started = True
+            if isinstance(record, Schema) and record.id not in schemas:
+                schemas[record.id] = writer.register_schema(record.name, record.encoding, record.data)
+            elif isinstance(record, Channel) and record.id not in channels:
+                channels[record.id] = writer.register_channel(
+                    record.topic, record.message_encoding, schemas.get(record.schema_id, 0), record.metadata
+                )
+            elif isinstance(record, Message) and record.channel_id in channels:
+                writer.add_message(
+                    channels[record.channel_id], record.log_time, record.data, record.publish_time, record.sequence
+                )
+                copied += 1
+            elif isinstance(record, Metadata):
+                writer.add_metadata(record.name, dict(record.metadata))
+            elif isinstance(record, Attachment):
+                writer.add_attachment(record.log_time, record.create_time, record.name, record.media_type, record.data)
+            elif isinstance(record, Footer):
+                break
+    except Exception:  # a truncated or damaged record ends the stream; what came before is intact
+        pass
+    if not started:
+        writer.start(profile="", library=f"commnav-swarm {__version__} (recovered)")
+    writer.finish()
+    return copied, len(channels)
 
 
 def steps_per_second(path: Path) -> float:
-    """Lockstep throughput of a recorded run, from the publish times (router timestamps) of its ticks."""
-    times = []
+    """Lockstep throughput of a recorded run, from the wall-clock span of its ticks (``commnav.wallclock``)."""
     with open(path, "rb") as f:
-        for _schema, _channel, message in make_reader(f).iter_messages(topics=["/tick"], log_time_order=False):
-            times.append(message.publish_time)
-    if len(times) < 2:
-        raise ValueError(f"{path}: fewer than two ticks")
-    times.sort()
-    return (len(times) - 1) / ((times[-1] - times[0]) / 1e9)
+        meta = next((dict(m.metadata) for m in make_reader(f).iter_metadata() if m.name == WALLCLOCK_METADATA), None)
+    if meta is None or int(meta["ticks"]) < 2:
+        raise ValueError(f"{path}: fewer than two ticks with a wall-clock time")
+    return (int(meta["ticks"]) - 1) / ((int(meta["last_tick_ns"]) - int(meta["first_tick_ns"])) / 1e9)

@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from commnav_swarm import metrics
 from commnav_swarm.environment import Environment
 from commnav_swarm.messages import Estimate, LinkBatch, LinkDecision, Message, RobotReport, Tick
 from commnav_swarm.model.linalg2 import largest_eigenvalue
@@ -91,14 +92,15 @@ class StepAssembler:
             return None
         ns = step * self.dt_ns
         scene = foxglove_scene.step_scene(self.env, ns, box.tick, box.estimate, box.reports, box.links)
-        return StepView(ns, scene, self._metrics(box.tick, box.estimate))
+        return StepView(ns, scene, self._metrics(box.tick, box.estimate, box.reports))
 
-    def _metrics(self, tick: Tick, est: Estimate | None) -> dict[str, Any]:
+    def _metrics(self, tick: Tick, est: Estimate | None, reports: list[RobotReport]) -> dict[str, Any]:
         """Plottable figures of one step: estimation error and its 2σ (largest eigenvalue of P), the fraction of
-        robots connected (this step and so far), and the sweet-spot error | ‖q_j − x‖ − r_s |."""
+        robots connected (this step and so far), and the sweet-spot error e_j[k] of the robots that reported
+        (:mod:`commnav_swarm.metrics`)."""
         tx, ty = tick.target_m
         r_s = self.env.scenario.sensing.sweet_spot_radius_m
-        sweet = [abs(math.hypot(x - tx, y - ty) - r_s) for x, y in tick.positions_m]
+        sweet = metrics.step_sweet_spot_errors_m([r.position_m for r in reports], tick.target_m, r_s)
         robots = max(len(tick.robots), 1)
         out: dict[str, Any] = {
             "step": tick.step,

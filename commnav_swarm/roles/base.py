@@ -71,13 +71,14 @@ def _controls(k: int, x_hat: np.ndarray, arrived: dict[int, Measurement], env: E
     q = np.full((len(env.scenario.robots), 2), np.nan)
     for j, m in arrived.items():
         q[j] = m.position_m
+    pairs = nav.all_pairs(connected)
     try:
-        t = nav.terms(q, env.robot_radii_m, x_hat, connected, nav.all_pairs(connected), env.navigation, env.nav_world)
+        t = nav.terms(q, env.robot_radii_m, x_hat, connected, pairs, env.navigation, env.nav_world)
     except nav.CollisionError:
         # Reported positions that touch can only come from a faulty or lying robot (the shield keeps honest ones
         # apart): send no control this step rather than act on them; the robots fall back to random search.
         return []
-    u = nav.controls(t, connected, env.navigation)
+    u = nav.safe_step(t, q, env.robot_radii_m, x_hat, connected, pairs, connected, env.navigation, env.nav_world).u_m
     return [
         Packet(
             BASE,

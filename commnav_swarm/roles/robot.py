@@ -3,9 +3,10 @@
 * sense: measure the true target with the noise of Eq. 5–8. Centralized: send the raw measurement to the base.
   Decentralized: update the local information filter, send its posterior to the base and a beacon to the others.
 * act: centralized — apply the control the base sent, or search randomly if none arrived; decentralized — descend
-  the robot's own navigation function (Eq. 18) over the neighbours whose beacons arrived. Every step passes the
-  safety shield (:mod:`commnav_swarm.model.motion`), which reads the true positions of nearby bodies from the Tick
-  as a proximity sensor would.
+  the robot's own navigation function (Eq. 18) over the neighbours whose beacons arrived, with a step made safe by
+  backtracking (:func:`commnav_swarm.model.navigation.safe_step`). Every step passes the safety shield
+  (:mod:`commnav_swarm.model.motion`), which reads the true positions of nearby bodies from the Tick as a
+  proximity sensor would; the report says whether it had to shorten the step.
 """
 
 from __future__ import annotations
@@ -100,6 +101,7 @@ def act(s: RobotState, tick: Tick, inbox: list[Packet], env: Environment) -> tup
         env.disc.radius_m,
     )
     new_q = (s.position_m[0] + dx, s.position_m[1] + dy)
+    shielded = (dx, dy) != (float(u[0]), float(u[1]))
     report = RobotReport(
         step=k,
         sender=robot_node(s.robot),
@@ -108,6 +110,7 @@ def act(s: RobotState, tick: Tick, inbox: list[Packet], env: Environment) -> tup
         controlled=controlled,
         neighbours=neighbours,
         estimate_m=estimate,
+        shielded=shielded,
     )
     return RobotState(s.robot, new_q, s.local), report
 
@@ -128,7 +131,7 @@ def _decentralized_control(s: RobotState, beacons: dict[int, Beacon], env: Envir
         t = nav.terms(q, radii, s.local.mean_m, selves, pairs, env.navigation, env.nav_world)
     except nav.CollisionError:
         return np.zeros(2)  # a beacon that overlaps this robot is faulty or forged: do not move on it
-    return nav.controls(t, selves, env.navigation)[0]
+    return nav.safe_step(t, q, radii, s.local.mean_m, selves, pairs, selves, env.navigation, env.nav_world).u_m[0]
 
 
 def _point(v: np.ndarray) -> Point:

@@ -7,11 +7,14 @@ import json
 from collections import Counter
 from pathlib import Path
 
+import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 
 from commnav_swarm import messages as m
+from commnav_swarm.recording.mcap_log import info
+from tests.conftest import prepared
 from tests.integration.swarm import LiveSwarm, commnav, summary_of
 
 PREFIX = "commnav/default/"
@@ -114,6 +117,13 @@ def test_garbage_on_every_key_changes_nothing(tmp_path_factory, scenario: str, i
                 if event.event == "stopped":
                     rejected.update(json.loads(event.detail)["rejected"])
     assert ticks == steps  # garbage never landed on a valid channel
+    dt_s = prepared(scenario)[0].dt_s
+    # One clock, garbage included: from tick 0 to the world's run_complete event at step K.
+    assert info(swarm.record)["duration_s"] == pytest.approx(steps * dt_s)
     assert recorded_rejects == len(items)  # the recorder filed every item as rejected
     subscribed = [k for k, _ in items if not k.startswith(("estimate", "links", "nonsense/", "tx/9", "rx/7"))]
     assert sum(rejected.values()) >= len(subscribed)  # and the nodes that listen counted them
+    # ... and the summary says so, per node and reason
+    in_summary = summary["rejected"]
+    assert sum(in_summary.pop("recorder").values()) == recorded_rejects
+    assert sum(n for reasons in in_summary.values() for n in reasons.values()) == sum(rejected.values())

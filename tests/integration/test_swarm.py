@@ -17,6 +17,7 @@ from mcap.stream_reader import StreamReader
 from commnav_swarm import messages
 from commnav_swarm.recording.mcap_log import TYPES_BY_SCHEMA, info
 from tests.integration.swarm import LiveSwarm, alive, commnav, summary_of, wait_until
+from tests.test_recording_validity import validate_every_message
 
 README = Path(__file__).resolve().parents[2] / "README.md"
 
@@ -103,6 +104,11 @@ def test_the_recording_holds_every_message_with_a_schema(fig3_run) -> None:
     assert meta["seed"] == str(up["seed"]) and meta["software_version"]
 
 
+def test_every_message_of_a_swarm_recording_validates_against_its_schema(fig3_run) -> None:
+    _, _, record = fig3_run
+    assert validate_every_message(record) == info(record)["messages"]
+
+
 def test_recorder_drops_nothing(fig3_run) -> None:
     """Every node says how many messages it published; the recording holds exactly that many from each."""
     _, _, record = fig3_run
@@ -132,6 +138,10 @@ def test_kill_9_robot_mid_run(tmp_path: Path) -> None:
     lost = [e for e in events(swarm.record) if e.event == "robot_lost"]
     assert [e.node for e in lost] == ["2"] and 40 <= lost[0].step < 300
     assert summary["final"]["positions_m"][2] == [None, None]
+    # Connected over the whole run: the steps after its death count as not connected; and over its live steps.
+    whole, alive_only = summary["connected_fraction"][2], summary["connected_fraction_alive"][2]
+    assert whole <= lost[0].step / 300 < 1.0
+    assert whole == pytest.approx(alive_only * lost[0].step / 300, abs=1 / 300)
 
 
 def test_sigint_stops_every_child_and_leaves_a_complete_file(tmp_path: Path) -> None:
@@ -144,10 +154,13 @@ def test_sigint_stops_every_child_and_leaves_a_complete_file(tmp_path: Path) -> 
         t0 = time.monotonic()
         wait_until(lambda: not any(alive(pid) for pid in children.values()), 5.0, "every child to exit")
         elapsed = time.monotonic() - t0
-        code, _, _ = swarm.finish(timeout_s=30)
+        code, summary, _ = swarm.finish(timeout_s=30)
     finally:
         swarm.close()
     assert code == 130 and elapsed < 5.0
+    # The summary covers the last complete step: every robot has a final position, and it says how far it got.
+    assert summary is not None and 30 <= summary["steps"] < summary["steps_planned"] == 100000
+    assert all(p[0] is not None for p in summary["final"]["positions_m"]) and summary["lost_robots"] == []
     with open(swarm.record, "rb") as f:
         reader = make_reader(f)
         assert reader.get_summary() is not None  # index and footer were written
@@ -181,6 +194,10 @@ def test_sigkill_recorder_then_recover(tmp_path: Path) -> None:
     finally:
         swarm.close()
     assert code == 1 and "recorder was killed by SIGKILL" in stderr
+    assert f"commnav log recover {swarm.record}" in stderr  # says how to rescue the file
+    before = swarm.record.read_bytes()
+    same = commnav("log", "recover", str(swarm.record), str(swarm.record))
+    assert same.returncode == 2 and "Traceback" not in same.stderr and swarm.record.read_bytes() == before
     with open(swarm.record, "rb") as f, pytest.raises(Exception):  # noqa: B017 - any reader error will do
         make_reader(f).get_summary()
     complete = 0  # messages in the chunks a streaming read can fully decode
@@ -198,6 +215,10 @@ def test_sigkill_recorder_then_recover(tmp_path: Path) -> None:
         assert reader.get_summary().statistics.message_count == complete
         assert sum(1 for _ in reader.iter_messages()) == complete > 0
     assert commnav("log", "info", str(out)).returncode == 0
+    report = commnav("report", str(out), "--out", str(tmp_path / "report"))
+    assert report.returncode == 0, report.stderr
+    recovered = json.loads((tmp_path / "report" / "summary.json").read_text())
+    assert recovered["steps"] >= 100 and all(p[0] is not None for p in recovered["final"]["positions_m"])
 
 
 def test_realtime_clock_records_lateness(tmp_path: Path) -> None:

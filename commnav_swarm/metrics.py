@@ -1,0 +1,111 @@
+"""The figures a run is judged by, defined once: every summary, per-step metric, progress bar, report and paper
+claim calls these.
+
+Definitions (k = 0 … K−1 are the steps of a run, q_j[k] robot j's position when step k begins, x[k] the true
+target then; q_j[k+1] is where step k's move took the robot):
+
+* **sweet-spot error** of robot j after step k: e_j[k] = | ‖q_j[k+1] − x[k]‖ − r_s | — where the robot stands after
+  acting on step k, against the target it was tracking in step k. The "final" error is e_j[K−1].
+* **time-averaged sweet-spot error**: the mean of e_j[k] over the live robots and the second half of the run
+  (k ≥ K/2), after the transient of the approach.
+* **convergence step**: the first k from which every live robot keeps e_j[k] < ``CONVERGENCE_SHARE`` × r_s to the
+  end of the run; None if that never happens.
+* **estimation RMSE**: of the base's estimate x̂[k|k] against x[k] over the second half of the run.
+* **connected fraction** of robot j: the share of all K steps in which its uplink reached the base (a lost robot's
+  steps after its loss count as not connected); over its live steps only: ``connected_fraction_alive``.
+* **clearance**: the smallest gap over the run between a robot's body and another robot, an obstacle, the
+  workspace edge or the edge of the safe disc (negative: overlap).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+CONVERGENCE_SHARE = 0.05
+"""A robot has converged when it stays within 5 % of r_s of the sweet-spot ring (0.5 m in the presets)."""
+
+
+def sweet_spot_errors_m(after_m: np.ndarray, target_m: np.ndarray, sweet_spot_radius_m: float) -> np.ndarray:
+    """e_j[k] = | ‖q_j[k+1] − x[k]‖ − r_s |: ``after_m`` (K, N, 2) positions after each step's move, ``target_m``
+    (K, 2); NaN where a robot's position is unknown (lost)."""
+    rel = np.asarray(after_m, dtype=float) - np.asarray(target_m, dtype=float)[:, None, :]
+    return np.abs(np.sqrt((rel * rel).sum(axis=-1)) - sweet_spot_radius_m)
+
+
+def step_sweet_spot_errors_m(
+    after_m: list[tuple[float, float]] | tuple[tuple[float, float], ...],
+    target_m: tuple[float, float],
+    sweet_spot_radius_m: float,
+) -> list[float]:
+    """e_j[k] of one step from plain floats (the live views see one step at a time; NumPy's per-call cost would
+    dominate there)."""
+    tx, ty = target_m
+    return [abs(math.hypot(x - tx, y - ty) - sweet_spot_radius_m) for x, y in after_m]
+
+
+def convergence_step(errors_m: np.ndarray, sweet_spot_radius_m: float) -> int | None:
+    """The first step k from which every known e_j[k'] (k' ≥ k) is below ``CONVERGENCE_SHARE`` × r_s; None if
+    none is."""
+    errors = np.asarray(errors_m, dtype=float)
+    ok = np.where(np.isnan(errors), True, errors < CONVERGENCE_SHARE * sweet_spot_radius_m).all(axis=1)
+    if not ok.size or not ok[-1]:
+        return None
+    bad = np.flatnonzero(~ok)
+    return int(bad[-1] + 1) if bad.size else 0
+
+
+def time_averaged_error_m(errors_m: np.ndarray) -> float | None:
+    """Mean of the known e_j[k] over the second half of the run (k ≥ K/2); None for an empty run."""
+    errors = np.asarray(errors_m, dtype=float)
+    half = errors[errors.shape[0] // 2 :]
+    return float(np.nanmean(half)) if half.size and not np.isnan(half).all() else None
+
+
+def estimation_rmse_m(estimate_m: np.ndarray, target_m: np.ndarray) -> float | None:
+    """RMSE of the base's estimate x̂[k|k] against x[k] over the second half of the run (the tracking phase)."""
+    K = len(target_m)
+    err = np.linalg.norm(np.asarray(estimate_m)[K // 2 :] - np.asarray(target_m)[K // 2 :], axis=1)
+    return float(np.sqrt(np.nanmean(err**2))) if err.size and not np.isnan(err).all() else None
+
+
+def connected_fractions(connected: np.ndarray, alive: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(over all K steps, over each robot's live steps — NaN if it was never alive) from (K, N) booleans."""
+    connected = np.asarray(connected, dtype=bool)
+    K = connected.shape[0]
+    hits = connected.sum(axis=0)
+    live = np.asarray(alive, dtype=bool).sum(axis=0)
+    whole = hits / max(K, 1)
+    alive_only = np.where(live > 0, hits / np.maximum(live, 1), np.nan)
+    return whole, alive_only
+
+
+def min_clearance_m(
+    positions_m: np.ndarray,
+    radii_m: np.ndarray,
+    obstacle_centers_m: np.ndarray,
+    obstacle_radii_m: np.ndarray,
+    workspace_radius_m: float,
+    disc_center_m: tuple[float, float],
+    disc_radius_m: float,
+) -> float | None:
+    """The smallest gap over every state of ``positions_m`` (T, N, 2; NaN rows = unknown) between a robot and
+    another robot, an obstacle, the workspace edge or the safe-disc edge [m]; None if no position is known."""
+    q = np.asarray(positions_m, dtype=float)
+    r = np.asarray(radii_m, dtype=float)
+    gaps = [
+        workspace_radius_m - np.linalg.norm(q, axis=-1) - r,
+        disc_radius_m - np.linalg.norm(q - np.asarray(disc_center_m, dtype=float), axis=-1) - r,
+    ]
+    n = q.shape[1]
+    if n > 1:
+        i, j = np.triu_indices(n, 1)
+        gaps.append(np.linalg.norm(q[:, i] - q[:, j], axis=-1) - r[i] - r[j])
+    oc = np.asarray(obstacle_centers_m, dtype=float).reshape(-1, 2)
+    if len(oc):
+        d = np.linalg.norm(q[:, :, None, :] - oc[None, None, :, :], axis=-1)
+        gaps.append(d - r[None, :, None] - np.asarray(obstacle_radii_m, dtype=float)[None, None, :])
+    flat = np.concatenate([g.ravel() for g in gaps])
+    flat = flat[~np.isnan(flat)]
+    return float(flat.min()) if flat.size else None

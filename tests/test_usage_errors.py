@@ -1,0 +1,150 @@
+"""A user's mistake gets one line on stderr naming the option and the problem (exit 2), never a traceback, and
+nothing on disk is lost: recover never writes over its source, outputs never replace an existing file."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import socket
+from pathlib import Path
+
+import pytest
+
+from tests.integration.swarm import commnav, free_port
+
+
+def one_line_error(proc, *, code: int = 2, mentions: tuple[str, ...] = ()) -> str:
+    """Assert the command failed with ``code`` and a single ``commnav: error:`` line; return that line."""
+    assert "Traceback" not in proc.stderr, proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert proc.returncode == code, (proc.returncode, proc.stderr)
+    assert len(lines) == 1 and lines[0].startswith("commnav: error: "), proc.stderr
+    for word in mentions:
+        assert word in lines[0], (word, lines[0])
+    return lines[0]
+
+
+def digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("rec") / "run.mcap"
+    proc = commnav("sim", "--steps", "30", "--record", str(path), "--json")
+    assert proc.returncode == 0, proc.stderr
+    return path
+
+
+def test_recover_refuses_to_write_over_its_source(recording: Path, tmp_path: Path) -> None:
+    before = digest(recording)
+    one_line_error(commnav("log", "recover", str(recording), str(recording)), mentions=("source",))
+    link = tmp_path / "link.mcap"
+    link.symlink_to(recording)
+    one_line_error(commnav("log", "recover", str(recording), str(link), "--force"), mentions=("source",))
+    hard = tmp_path / "hard.mcap"
+    os.link(recording, hard)
+    one_line_error(commnav("log", "recover", str(recording), str(hard), "--force"), mentions=("source",))
+    assert digest(recording) == before
+
+
+def test_recover_refuses_an_existing_destination_unless_forced(recording: Path, tmp_path: Path) -> None:
+    dst = tmp_path / "out.mcap"
+    dst.write_bytes(b"precious")
+    one_line_error(commnav("log", "recover", str(recording), str(dst)), mentions=("--force", "exists"))
+    assert dst.read_bytes() == b"precious"
+    forced = commnav("log", "recover", str(recording), str(dst), "--force")
+    assert forced.returncode == 0, forced.stderr
+    assert commnav("log", "info", str(dst)).returncode == 0
+
+
+def test_recover_bad_sources_and_destinations(recording: Path, tmp_path: Path) -> None:
+    notes = tmp_path / "notes.txt"
+    notes.write_text("not a recording\n")
+    one_line_error(commnav("log", "recover", str(notes), str(tmp_path / "o.mcap")), mentions=("not an MCAP file",))
+    one_line_error(commnav("log", "recover", str(tmp_path / "nosuch.mcap"), str(tmp_path / "o.mcap")))
+    one_line_error(commnav("log", "recover", str(recording), str(tmp_path)), mentions=("folder",))
+    truncated = tmp_path / "truncated.mcap"
+    truncated.write_bytes(recording.read_bytes()[:300])  # the header, no complete chunk
+    one_line_error(commnav("log", "recover", str(truncated), str(tmp_path / "t.mcap")), code=1, mentions=("nothing",))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt", "truncated.mcap"]  # no partial file left
+    nested = tmp_path / "new" / "folder" / "fixed.mcap"
+    made = commnav("log", "recover", str(recording), str(nested))
+    assert made.returncode == 0 and nested.is_file(), made.stderr
+
+
+def test_output_paths_are_checked_before_any_work(recording: Path, tmp_path: Path) -> None:
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    one_line_error(commnav("sim", "--steps", "3", "--record", str(a_file / "x.mcap")), mentions=("--record",))
+    one_line_error(commnav("sim", "--steps", "3", "--record", str(tmp_path)), mentions=("--record", "folder"))
+    one_line_error(commnav("sim", "--steps", "3", "--record", str(recording)), mentions=("--record", "exists"))
+    one_line_error(commnav("up", "--steps", "3", "--record", str(a_file / "x.mcap")), mentions=("--record",))
+    one_line_error(commnav("sweep", "--runs", "1", "--out", str(a_file)), mentions=("--out",))
+    one_line_error(commnav("report", str(recording), "--out", str(a_file)), mentions=("--out",))
+    one_line_error(commnav("paper", "--out", str(a_file)), mentions=("--out",))
+    assert a_file.read_text() == "x"
+    made = commnav("sim", "--steps", "3", "--record", str(tmp_path / "new" / "dir" / "run.mcap"))
+    assert made.returncode == 0 and (tmp_path / "new" / "dir" / "run.mcap").is_file(), made.stderr
+
+
+def test_endpoints_are_checked_before_any_process_starts() -> None:
+    one_line_error(commnav("up", "--listen", "foo:bar"), mentions=("--listen", "foo:bar"))
+    one_line_error(commnav("up", "--listen", "tcp/127.0.0.1:http"), mentions=("--listen", "port"))
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        one_line_error(commnav("up", "--listen", f"tcp/127.0.0.1:{port}"), mentions=("--listen", "in use"))
+    one_line_error(commnav("up", "--connect", f"tcp/127.0.0.1:{free_port()}"), mentions=("--connect", "no router"))
+
+
+@pytest.mark.parametrize("rate", ["-1", "0", "nan"])
+def test_rate_must_be_positive(rate: str) -> None:
+    one_line_error(commnav("up", "--clock", "realtime", "--rate", rate), mentions=("--rate",))
+    one_line_error(commnav("node", "world", "--clock", "realtime", "--rate", rate), mentions=("--rate",))
+
+
+def test_sweep_validates_every_value_before_running(tmp_path: Path) -> None:
+    out = tmp_path / "sweep"
+    one_line_error(commnav("sweep", "--vary", "nosuch.k=1,2", "--runs", "2", "--out", str(out)), mentions=("nosuch",))
+    line = one_line_error(
+        commnav("sweep", "--vary", "channel.rician_k=1,hello", "--runs", "2", "--out", str(out)),
+        mentions=("channel.rician_k=hello",),
+    )
+    assert "rician_k_base" not in line
+    one_line_error(commnav("sweep", "--set", "mode=sideways", "--runs", "1", "--out", str(out)), mentions=("mode",))
+    assert not out.exists()  # nothing ran, nothing was written
+
+
+def test_override_errors_name_what_the_user_typed() -> None:
+    line = one_line_error(commnav("sim", "--set", "channel.rician_k=hello"), mentions=("channel.rician_k=hello",))
+    assert "rician_k_base" not in line
+    one_line_error(commnav("sim", "--set", "robots[1].radius_m=-1"), mentions=("robots[1].radius_m",))
+
+
+def test_log_info_of_a_missing_file() -> None:
+    line = one_line_error(commnav("log", "info", "nosuch.mcap"), mentions=("nosuch.mcap", "no such file"))
+    assert "Errno" not in line
+
+
+def test_help_keeps_bracketed_extra_names() -> None:
+    helped = commnav("up", "--help")
+    assert helped.returncode == 0 and "[foxglove]" in helped.stdout
+
+
+def test_piped_summary_never_wraps() -> None:
+    proc = commnav("sim", "--steps", "5")
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    header = next(ln for ln in lines if "robot" in ln and "connected" in ln)
+    assert "final position (m)" in header  # the whole header on one line
+    assert any("min clearance" in ln and "target estimate RMSE" in ln for ln in lines)
+
+
+def test_summary_has_the_new_accounting_keys() -> None:
+    s = json.loads(commnav("sim", "--steps", "10", "--json").stdout)
+    assert s["steps"] == s["steps_planned"] == 10
+    assert s["connected_fraction"] == s["connected_fraction_alive"]  # nobody was lost
+    assert s["rejected"] == {}  # an in-process run has no bus to reject anything from
