@@ -179,3 +179,51 @@ def test_controls_are_saturated_descent_steps() -> None:
         assert np.all(np.linalg.norm(u, axis=1) <= p.max_step_m + 1e-12)
         grad = nav.gradient(t, p.kappa)
         assert float(np.sum(grad * u)) < 0  # u is a descent direction of φ
+
+
+def test_safe_step_keeps_a_robot_inside_the_disc_and_decreases_phi() -> None:
+    """A robot pulled towards a goal beyond the safe disc: the raw step would cross the edge, the safe step does
+    not, and φ (through its monotone merit F) decreases."""
+    world = nav.NavWorld(np.zeros((0, 2)), np.zeros(0), np.zeros(2), 10.0)
+    p = nav.NavParams(kappa=30.0, a=1.0, collision_range_m=3.0, sweet_spot_radius_m=1.0, gain=5.0, max_step_m=0.5)
+    q = np.array([[8.6, 0.0]])
+    radii = np.array([1.0])
+    target = np.array([14.0, 0.0])  # its sweet-spot ring lies outside the disc
+    selves, pairs = np.array([0]), nav.star_pairs(0, np.array([], dtype=np.intp))
+    t = nav.terms(q, radii, target, selves, pairs, p, world)
+    raw = nav.controls(t, selves, p)
+    assert np.linalg.norm(q[0] + raw[0]) + radii[0] > world.disc_radius_m  # the plain step leaves the disc
+    step = nav.safe_step(t, q, radii, target, selves, pairs, selves, p, world)
+    after = q + step.u_m
+    assert step.halvings > 0 and np.linalg.norm(after[0]) + radii[0] < world.disc_radius_m - 0.09
+    moved = nav.terms(after, radii, target, selves, pairs, p, world)
+    assert nav.merit(moved, p.kappa) < nav.merit(t, p.kappa)
+    taken = shielded_step(tuple(q[0]), 1.0, tuple(step.u_m[0]), [], [], (0.0, 0.0), world.disc_radius_m)
+    assert taken == tuple(step.u_m[0])  # the shield has nothing left to do
+
+
+def test_merit_orders_configurations_as_phi_does() -> None:
+    rng = np.random.default_rng(11)
+    p = nav.NavParams(kappa=3.0, **PARAMS)
+    for _ in range(30):
+        q, radii, x, world = random_world(rng, 3, 1)
+        selves = np.arange(3)
+        a = nav.terms(q, radii, x, selves, nav.all_pairs(selves), p, world)
+        u = 0.05 * rng.standard_normal(q.shape)
+        try:
+            b = nav.terms(q + u, radii, x, selves, nav.all_pairs(selves), p, world)
+        except nav.CollisionError:
+            continue
+        assert (nav.merit(b, p.kappa) < nav.merit(a, p.kappa)) == (nav.log_phi(b, p.kappa) < nav.log_phi(a, p.kappa))
+
+
+@pytest.mark.parametrize("preset", ["fig3", "fig7"])
+def test_the_shield_never_has_to_act_in_the_presets(preset: str) -> None:
+    from commnav_swarm import sim
+    from commnav_swarm.history import summary
+    from tests.conftest import prepared
+
+    s = summary(sim.run(*prepared(preset)))
+    assert s["shield_activations"] == [0] * s["robots"]
+    assert s["min_clearance_m"] > 0.1  # robots, obstacles, the workspace and the safe-disc edge
+    assert s["convergence_step"] is not None and s["safe_disc"]["holds_sweet_spot_ring"]

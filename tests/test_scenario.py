@@ -110,3 +110,14 @@ def test_cli_reports_bad_scenarios_without_a_traceback(override: str) -> None:
     assert proc.returncode == 2
     assert proc.stderr.startswith("commnav: error: ")
     assert "Traceback" not in proc.stderr and proc.stdout == ""
+
+
+def test_a_sweet_spot_ring_outside_the_safe_disc_is_rejected_unless_allowed() -> None:
+    from commnav_swarm.environment import Environment
+
+    far = ["target.position_m=[14.0, 2.0]", "target.trajectory.center_m=[12.0, 2.0]"]
+    with pytest.raises(ScenarioError, match=r"sweet-spot ring .*r_s = 10 m.* safe disc .*partial_ring_ok"):
+        Environment.build(scenario.load("fig3", far))
+    env = Environment.build(scenario.load("fig3", [*far, "navigation.partial_ring_ok=true"]))
+    assert not env.holds_sweet_spot_ring
+    assert Environment.build(scenario.load("fig3")).holds_sweet_spot_ring
