@@ -1,9 +1,10 @@
 """The channel-proxy role: sample each packet's instantaneous SNR from the true channel, keep or drop it.
 
 Base links (one end is the base) use K_b and γ_t; robot–robot links use K_r and γ_r. The SNR is evaluated at the
-endpoints' true positions at step k (from the world's Tick), with the keyed fading draw of (link, step), so the
-proxy process and the simulator make the same decision for the same packet. A beacon addressed to ``all`` fans out
-to every other live robot, one decision per link.
+endpoints' true positions at step k (from the world's Tick), with the keyed multipath of the link (a draw of
+(link, step), or a field keyed by the link evaluated at those positions and step), so the proxy process and the
+simulator make the same decision for the same packet. A beacon addressed to ``all`` fans out to every other live
+robot, one decision per link.
 
 A lockstep step has two routing phases. Up: the robots' outboxes; what reaches the base goes out at once in the
 base's Inbox, what reaches robots (beacons) is held. Down: the base's outbox; every live robot then gets one Inbox
