@@ -34,7 +34,7 @@ x-node: &node
   healthcheck:
     test: ["CMD", "commnav", "health"]
     interval: 5s
-    timeout: 3s
+    timeout: 10s
     retries: 3
     start_period: 30s
   depends_on:
@@ -66,7 +66,7 @@ services:
     healthcheck:
       test: ["CMD", "commnav", "health"]
       interval: 5s
-      timeout: 3s
+      timeout: 10s
       retries: 3
       start_period: 10s
     restart: "no"
