@@ -56,9 +56,7 @@ def sample_line(
         chunk = line[i : i + _CHUNK]
         true_db[i : i + _CHUNK] = channel.base_snr_db([robot] * len(chunk), chunk, step)[1]
     distance_m = fraction * float(np.hypot(*(end - start)))
-    return np.column_stack(
-        [distance_m, line, true_db, channel.believed_snr_db(line), channel.base_mean_snr_db(line)]
-    )
+    return np.column_stack([distance_m, line, true_db, channel.believed_snr_db(line), channel.base_mean_snr_db(line)])
 
 
 def write_csv(table: np.ndarray, path: Path) -> None:
