@@ -385,11 +385,11 @@ def sweep(
 @app.command()
 def paper(
     out: Annotated[Path, typer.Option("--out", help="Output directory.")] = Path("paper"),
-    runs: Annotated[int, typer.Option("--runs", help="Runs per K value for Figs. 6 and 9.")] = 20,
+    runs: Annotated[int, typer.Option("--runs", help="Paired seeds per experiment (each preset, model, K).")] = 20,
     steps: StepsOpt = None,
     jobs: Annotated[int | None, typer.Option("--jobs", help="Worker processes (default: all cores).")] = None,
 ) -> None:
-    """Regenerate the paper's Figs. 3–9 and a README comparing its claims with the measured numbers."""
+    """Regenerate the paper's Figs. 3–9 and judge each of its claims on paired seeds (claims.json, README.md)."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
@@ -412,8 +412,10 @@ def paper(
                 tasks[stage] = bar.add_task(stage, total=total)
             bar.update(tasks[stage], completed=done, total=total)
 
-        make_paper(out, runs, steps, jobs, progress)
-    typer.echo(f"wrote fig3.png … fig9.png, fig6.csv, fig9.csv and README.md to {out}")
+        found = make_paper(out, runs, steps, jobs, progress)
+    for c in found:
+        typer.echo(f"Fig. {c['figure']}{' (' + c['multipath'] + ')' if 'multipath' in c else ''}: {c['verdict']}")
+    typer.echo(f"wrote fig3.png … fig9.png, fig6.csv, fig9.csv, claims.json and README.md to {out}")
 
 
 @app.command("secure-config")

@@ -118,6 +118,23 @@ def test_interrupted_sweep_resumes_with_only_the_missing_runs(tmp_path: Path) ->
     assert read_csv(out / "results.csv") == read_csv(tmp_path / "fresh" / "results.csv")
 
 
+def test_paper_judges_every_claim_on_paired_seeds(tmp_path: Path) -> None:
+    proc = commnav("paper", "--out", str(tmp_path), "--runs", "2", "--steps", "40")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    found = json.loads((tmp_path / "claims.json").read_text())
+    assert {c["figure"] for c in found} == {str(n) for n in range(3, 10)}
+    assert all(c["verdict"] in ("agrees", "partly", "disagrees") and c["runs"] == 2 and c["claim"] for c in found)
+    fig8 = [c for c in found if c["figure"] == "8"]
+    assert sorted(c["multipath"] for c in fig8) == ["per_packet", "static_field", "sum_of_sinusoids"]
+    for c in fig8:  # judged by degradation, paired by seed, in both modes
+        for metric in ("convergence_step", "time_avg_sweet_spot_error_m", "rmse_m"):
+            d = c["measured"][metric]
+            assert d["centralized_degradation"]["n"] == d["decentralized_degradation"]["n"] == 2
+    readme = (tmp_path / "README.md").read_text()
+    assert all(f"| Fig. {n} |" in readme for n in range(3, 10))
+    assert len(list((tmp_path / "runs" / "fig3" / "runs").glob("*.json"))) == 2  # resumable experiments
+
+
 @pytest.mark.slow
 def test_paper_figures_and_connectivity_rising_with_k(tmp_path: Path) -> None:
     t0 = time.monotonic()

@@ -29,7 +29,17 @@ from typing import Any
 from commnav_swarm.errors import UsageError
 
 TRANSPORTS = ("inprocess", "zenoh")
-ROW_METRICS = ("connected_fraction", "final_sweet_spot_error_m", "rmse_m")
+ROW_METRICS = (
+    "connected_fraction",
+    "final_sweet_spot_error_m",
+    "rmse_m",
+    "convergence_step",
+    "time_avg_sweet_spot_error_m",
+    "random_search_steps",
+    "shield_activations",
+)
+"""Columns of results.csv from each run's summary (defined in :mod:`commnav_swarm.metrics`): per robot, or per run
+(the same on every robot's row): rmse_m, convergence_step (empty: never converged), time_avg_sweet_spot_error_m."""
 
 
 @dataclass(frozen=True)
@@ -94,6 +104,7 @@ class Outcome:
     computed: int
     reused: int
     failures: list[dict[str, Any]] = field(default_factory=list)
+    summaries: list[tuple[Point, dict[str, Any]]] = field(default_factory=list)  # every finished run, in point order
 
 
 def parse_vary(items: list[str]) -> tuple[tuple[str, tuple[str, ...]], ...]:
@@ -177,6 +188,10 @@ def rows_of(point: Point, summary: dict[str, Any]) -> list[dict[str, Any]]:
                 "connected_fraction": summary["connected_fraction"][j],
                 "final_sweet_spot_error_m": summary["final"]["sweet_spot_error_m"][j],
                 "rmse_m": summary["rmse_m"],
+                "convergence_step": summary.get("convergence_step"),
+                "time_avg_sweet_spot_error_m": summary.get("time_avg_sweet_spot_error_m"),
+                "random_search_steps": summary.get("random_search_steps", [None] * summary["robots"])[j],
+                "shield_activations": summary.get("shield_activations", [None] * summary["robots"])[j],
             }
         )
     return out
@@ -242,7 +257,8 @@ def run_sweep(
     write_failures(out_dir / "failures.csv", failures)
     if rows and spec.vary:
         plot_sweep(rows, spec.keys, out_dir / "sweep.png", title=f"{spec.scenario}: {spec.runs} runs per value")
-    return Outcome(rows, len(todo) - len(failures), reused, failures)
+    done = [(p, finished[p.id]["summary"]) for p in todo_all if p.id in finished]
+    return Outcome(rows, len(todo) - len(failures), reused, failures, done)
 
 
 def columns(varied: list[str]) -> list[str]:

@@ -19,7 +19,7 @@ def start(*args: str, log: Path) -> subprocess.Popen[bytes]:
 def test_nodes_in_any_order_and_robots_claim_free_ids(tmp_path: Path) -> None:
     scenario = tmp_path / "two.toml"
     scenario.write_text(
-        'extends = "fig3"\nsteps = 60\n[[robots]]\nposition_m = [-22.0, -2.0]\n[[robots]]\nposition_m = [-14.0, 6.0]\n'
+        'extends = "fig3"\nsteps = 60\n[[robots]]\nposition_m = [-26.0, -3.0]\n[[robots]]\nposition_m = [-19.0, 4.0]\n'
     )
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     record = tmp_path / "run.mcap"

@@ -140,8 +140,8 @@ def test_kill_9_robot_mid_run(tmp_path: Path) -> None:
     assert summary["final"]["positions_m"][2] == [None, None]
     # Connected over the whole run: the steps after its death count as not connected; and over its live steps.
     whole, alive_only = summary["connected_fraction"][2], summary["connected_fraction_alive"][2]
-    assert whole <= lost[0].step / 300 < 1.0
-    assert whole == pytest.approx(alive_only * lost[0].step / 300, abs=1 / 300)
+    assert whole <= (lost[0].step + 1) / 300 < 1.0  # its last report may be of the step its loss was noticed
+    assert whole == pytest.approx(alive_only * lost[0].step / 300, abs=2 / 300)
 
 
 def test_sigint_stops_every_child_and_leaves_a_complete_file(tmp_path: Path) -> None:

@@ -1,0 +1,238 @@
+"""The paper's claims (Figs. 3–9), each judged by a written rule on paired-seed statistics.
+
+Every experiment runs the same ``runs`` seeds (run r has the same seed in every experiment), so a comparison between
+two experiments is a mean of per-seed differences with a 95 % Student-t interval — a paired test: the seed's
+luck cancels and only the difference the claim is about remains.
+
+**The verdict rule.** A difference is *significant* when its 95 % interval excludes 0. A claim made of parts gets
+"agrees" when every part holds, "partly" when some do, "disagrees" when none does. The parts, per figure:
+
+* Figs. 3 and 7 (convergence with a perfect map): every run converges (``metrics.convergence_step``), and no run
+  collides (clearance > 0). "partly": at least half of the runs converge and none collides.
+* Fig. 4 (noisy map, centralized): robots lose the base from time to time (mean connected fraction below 1, its
+  interval too), they search randomly (random-search steps significantly > 0), they take longer to converge than
+  with the perfect map of Fig. 3 (paired difference significantly > 0).
+* Fig. 5 (map mismatch): inside the safe disc, some of the cells the base believes safe are below γ_t in truth (mean
+  share significantly > 0).
+* Figs. 6 and 9 (connectivity against K): connectivity at the largest K exceeds that at K = 0 (paired,
+  significant); and, for Fig. 6 only, connectivity at K = 0 is lost "considerably" (at least 5 % of the time). A
+  gain of the claimed sign that is not significant makes "partly", never "agrees".
+* Fig. 8 (decentralized is more robust to map uncertainty): for each metric — convergence step, time-averaged
+  sweet-spot error, estimation RMSE — the degradation from perfect to noisy map (noisy − perfect, per seed) is
+  compared between the modes (centralized − decentralized, per seed). "agrees": decentralized degrades
+  significantly less on at least one metric and significantly more on none; "disagrees": significantly more on at
+  least one and less on none; "partly" otherwise. Judged under each multipath model; connectivity is reported
+  beside it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from commnav_swarm.analysis.sweep import mean_ci95
+
+CONSIDERABLE_LOSS = 0.05
+"""Fig. 6's "considerable" loss of connectivity at K = 0, as a share of the time."""
+
+Summaries = list[dict[str, Any]]
+"""Run summaries (``commnav sim --json`` objects) of one experiment, in run order (run r: seed of run r)."""
+
+
+def interval(values: Sequence[float]) -> dict[str, Any]:
+    """Mean, 95 % interval and count of finite values."""
+    finite = [float(v) for v in values if v is not None and math.isfinite(float(v))]
+    if not finite:
+        return {"mean": None, "ci95": [None, None], "n": 0}
+    mean, half = mean_ci95(finite)
+    return {"mean": mean, "ci95": [mean - half, mean + half], "n": len(finite)}
+
+
+def paired(a: Summaries, b: Summaries, metric: Callable[[dict[str, Any]], float]) -> dict[str, Any]:
+    """Interval of metric(b[r]) − metric(a[r]) over the runs r present in both (matched by seed)."""
+    by_seed = {s["seed"]: metric(s) for s in a}
+    return interval([metric(s) - by_seed[s["seed"]] for s in b if s["seed"] in by_seed])
+
+
+def above_zero(iv: dict[str, Any]) -> bool:
+    return iv["n"] > 1 and iv["ci95"][0] is not None and iv["ci95"][0] > 0.0
+
+
+def below_zero(iv: dict[str, Any]) -> bool:
+    return iv["n"] > 1 and iv["ci95"][1] is not None and iv["ci95"][1] < 0.0
+
+
+def verdict(parts: Sequence[bool]) -> str:
+    if all(parts):
+        return "agrees"
+    return "partly" if any(parts) else "disagrees"
+
+
+# --- per-run figures -------------------------------------------------------------------------------------------
+
+
+def convergence(s: dict[str, Any]) -> float:
+    """Convergence step, or the run length where the run never converged (censored: a lower bound)."""
+    return float(s["convergence_step"] if s["convergence_step"] is not None else s["steps"])
+
+
+def connected(s: dict[str, Any]) -> float:
+    return sum(s["connected_fraction"]) / len(s["connected_fraction"])
+
+
+def worst_connected(s: dict[str, Any]) -> float:
+    return min(s["connected_fraction"])
+
+
+def searching(s: dict[str, Any]) -> float:
+    return float(sum(s["random_search_steps"]))
+
+
+def avg_error(s: dict[str, Any]) -> float:
+    return float(s["time_avg_sweet_spot_error_m"]) if s["time_avg_sweet_spot_error_m"] is not None else math.nan
+
+
+def rmse(s: dict[str, Any]) -> float:
+    return float(s["rmse_m"]) if s["rmse_m"] is not None else math.nan
+
+
+DEGRADATION_METRICS: dict[str, Callable[[dict[str, Any]], float]] = {
+    "convergence_step": convergence,
+    "time_avg_sweet_spot_error_m": avg_error,
+    "rmse_m": rmse,
+}
+
+
+# --- the claims --------------------------------------------------------------------------------------------------
+
+
+def convergence_claim(figure: str, claim: str, runs: Summaries) -> dict[str, Any]:
+    converged = sum(s["convergence_step"] is not None for s in runs)
+    clear = all((s["min_clearance_m"] or 0.0) > 0.0 for s in runs)
+    share = converged / max(len(runs), 1)
+    return {
+        "figure": figure,
+        "claim": claim,
+        "verdict": "agrees" if share == 1.0 and clear else ("partly" if share >= 0.5 and clear else "disagrees"),
+        "runs": len(runs),
+        "measured": {
+            "converged_runs": converged,
+            "convergence_step": interval([convergence(s) for s in runs]),
+            "time_avg_sweet_spot_error_m": interval([avg_error(s) for s in runs]),
+            "min_clearance_m": min((s["min_clearance_m"] for s in runs), default=None),
+            "shield_activations": sum(sum(s["shield_activations"]) for s in runs),
+            "connected_fraction": interval([connected(s) for s in runs]),
+        },
+    }
+
+
+def noisy_map_claim(perfect: Summaries, noisy: Summaries) -> dict[str, Any]:
+    conn = interval([connected(s) for s in noisy])
+    search = interval([searching(s) for s in noisy])
+    slower = paired(perfect, noisy, convergence)
+    loses = conn["n"] > 1 and conn["ci95"][1] is not None and conn["ci95"][1] < 1.0
+    return {
+        "figure": "4",
+        "claim": "with Rician K = 2 and a map without multipath, robots lose the base from time to time, search "
+        "randomly (jitter) and take longer to converge than in Fig. 3",
+        "verdict": verdict([loses, above_zero(search), above_zero(slower)]),
+        "runs": len(noisy),
+        "measured": {
+            "connected_fraction": conn,
+            "worst_robot_connected_fraction": interval([worst_connected(s) for s in noisy]),
+            "random_search_steps": search,
+            "convergence_step": interval([convergence(s) for s in noisy]),
+            "convergence_step_fig3": interval([convergence(s) for s in perfect]),
+            "convergence_delay_steps": slower,
+        },
+    }
+
+
+def map_claim(shares: Sequence[float]) -> dict[str, Any]:
+    iv = interval(shares)
+    return {
+        "figure": "5",
+        "claim": "the map the base can estimate (no multipath) differs from the real one: some cells it believes "
+        "safe are not",
+        "verdict": verdict([above_zero(iv)]),
+        "runs": len(shares),
+        "measured": {"believed_safe_cells_really_unsafe_share": iv},
+    }
+
+
+def k_claim(figure: str, mode: str, by_k: dict[str, Summaries], considerable: bool) -> dict[str, Any]:
+    ks = sorted(by_k, key=float)
+    gain = paired(by_k[ks[0]], by_k[ks[-1]], connected)
+    at_zero = interval([connected(s) for s in by_k[ks[0]]])
+    parts = [above_zero(gain)]
+    if considerable:
+        parts.append(at_zero["mean"] is not None and 1.0 - at_zero["mean"] >= CONSIDERABLE_LOSS)
+    claim = (
+        "centralized: connectivity is lost considerably at low K and improves as K grows"
+        if considerable
+        else "decentralized: connectivity against K behaves as in Fig. 6 (improves as K grows)"
+    )
+    judged = verdict(parts)
+    if judged == "disagrees" and gain["mean"] is not None and gain["mean"] > 0.0:
+        judged = "partly"  # the trend has the claimed sign but is within the noise of these runs
+    return {
+        "figure": figure,
+        "claim": claim,
+        "verdict": judged,
+        "runs": len(by_k[ks[0]]),
+        "mode": mode,
+        "measured": {
+            "connected_fraction_by_k": {k: interval([connected(s) for s in by_k[k]]) for k in ks},
+            f"connected_gain_k{ks[-1]}_minus_k{ks[0]}": gain,
+        },
+    }
+
+
+def robustness_claim(
+    model: str, cent_perfect: Summaries, cent_noisy: Summaries, dec_perfect: Summaries, dec_noisy: Summaries
+) -> dict[str, Any]:
+    """Fig. 8: per metric, (centralized degradation) − (decentralized degradation), paired by seed."""
+    measured: dict[str, Any] = {}
+    less, more = [], []
+    for name, metric in DEGRADATION_METRICS.items():
+        cent = {s["seed"]: metric(s) - metric(p) for s, p in _by_seed(cent_noisy, cent_perfect)}
+        dec = {s["seed"]: metric(s) - metric(p) for s, p in _by_seed(dec_noisy, dec_perfect)}
+        advantage = interval([cent[k] - dec[k] for k in cent if k in dec])
+        measured[name] = {
+            "centralized_degradation": interval(list(cent.values())),
+            "decentralized_degradation": interval(list(dec.values())),
+            "centralized_minus_decentralized": advantage,
+        }
+        less.append(above_zero(advantage))
+        more.append(below_zero(advantage))
+    measured["random_search_steps"] = {
+        "centralized_noisy": interval([searching(s) for s in cent_noisy]),
+        "decentralized_noisy": interval([searching(s) for s in dec_noisy]),
+    }
+    measured["connected_fraction"] = {
+        "centralized_noisy": interval([connected(s) for s in cent_noisy]),
+        "decentralized_noisy": interval([connected(s) for s in dec_noisy]),
+        "worst_robot_centralized_noisy": interval([worst_connected(s) for s in cent_noisy]),
+        "worst_robot_decentralized_noisy": interval([worst_connected(s) for s in dec_noisy]),
+    }
+    if any(less) and not any(more):
+        judged = "agrees"
+    elif any(more) and not any(less):
+        judged = "disagrees"
+    else:
+        judged = "partly"
+    return {
+        "figure": "8",
+        "claim": "the decentralized mode is more robust to SNR-map uncertainty than the centralized one (it degrades "
+        "less from perfect to noisy map)",
+        "verdict": judged,
+        "runs": len(dec_noisy),
+        "multipath": model,
+        "measured": measured,
+    }
+
+
+def _by_seed(a: Summaries, b: Summaries) -> list[tuple[dict[str, Any], dict[str, Any]]]:
+    other = {s["seed"]: s for s in b}
+    return [(s, other[s["seed"]]) for s in a if s["seed"] in other]
