@@ -18,7 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from commnav_swarm.environment import channel_params
+from commnav_swarm.errors import UsageError
 from commnav_swarm.model.channel import ChannelModel
+from commnav_swarm.paths import output_file
 from commnav_swarm.scenario import PRESETS, Scenario
 
 COLUMNS = ("distance_m", "x_m", "y_m", "true_snr_db", "believed_snr_db", "mean_snr_db")
@@ -76,15 +78,10 @@ def write_csv(table: np.ndarray, path: Path) -> None:
 
 
 def check_output(out: Path, scenario_source: str) -> None:
-    """Raise ValueError for an output path that is a folder or the scenario file itself."""
-    if out.is_dir():
-        raise ValueError(f"--out {out}: is a folder; give a file path, e.g. {out / 'channel.csv'}")
+    """Raise ValueError (a UsageError) for an output path that is the scenario file itself, a folder, or under a
+    file; create its folder. An existing CSV may be replaced: the user asked for it."""
     source = Path(scenario_source)
     is_file = scenario_source not in PRESETS and source.is_file()  # a preset name is never a local file
     if is_file and out.exists() and source.resolve() == out.resolve():
-        raise ValueError(f"--out {out}: is the scenario file; the scenario is never overwritten")
-    for ancestor in out.parents:
-        if ancestor.exists():
-            if not ancestor.is_dir():
-                raise ValueError(f"--out {out}: {ancestor} is a file, not a folder")
-            break
+        raise UsageError(f"--out {out}: is the scenario file; the scenario is never overwritten")
+    output_file(out, "--out", overwrite=True)
