@@ -124,6 +124,8 @@ class Channel(_Struct, kw_only=True):
     scatterers: Annotated[int, msgspec.Meta(ge=1, le=4096)] = 32
     base_threshold_db: float = 10.0  # γ_t: roughly the SNR a robust QPSK link needs for error-free packets
     robot_threshold_db: float = 10.0  # γ_r
+    # The map the nodes plan with: "exact" (the true map, multipath sampled at the cell centres) or "no_multipath"
+    # (path loss and obstacle losses only: the paper's noisy map; the random shadowing field is unknown to it too).
     knowledge: Literal["exact", "no_multipath"] = "exact"
     map_resolution_m: PositiveFloat = 0.5  # SNR-map cell: below the 3.09 m shadowing decorrelation distance
 

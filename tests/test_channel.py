@@ -297,3 +297,19 @@ def test_sum_of_sinusoids_maps_sample_the_field_at_the_cell_centres() -> None:
 def test_sum_of_sinusoids_fields_are_validated(override: str, message: str) -> None:
     with pytest.raises(ScenarioError, match=message):
         load("fig4", [override])
+
+
+def test_the_noisy_map_does_not_know_the_random_shadowing_field() -> None:
+    """knowledge = no_multipath plans with path loss and obstacle losses: a base cannot know the log-normal field."""
+    from commnav_swarm.environment import channel_params
+    from commnav_swarm.model.channel import ChannelModel
+    from commnav_swarm.scenario import load
+
+    s = load("fig4", ["channel.shadowing_sigma_db=3.2"])
+    model = ChannelModel(channel_params(s), s.seed)
+    believed, mean = model.believed_map_db(), model.mean_map_db()
+    assert np.abs(mean - believed).max() > 1.0  # the field is there in truth ...
+    assert np.allclose(believed, mean - model.shadowing_db)  # ... and absent from the believed map
+    without = load("fig4")
+    plain = ChannelModel(channel_params(without), without.seed)
+    assert np.array_equal(plain.believed_map_db(), plain.mean_map_db())  # σ = 0: nothing to leave out

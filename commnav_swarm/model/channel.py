@@ -381,9 +381,15 @@ class ChannelModel:
         per-packet multipath this is the mean, since the instantaneous value changes every packet)."""
         return self.mean_map_db() + self.multipath_db
 
+    def modelled_map_db(self) -> np.ndarray:
+        """What a base can compute from the geometry alone (Section II: "by using the information of the
+        obstacles"): path loss and the obstacles' losses, without the random shadowing field and the multipath."""
+        return self.mean_map_db() - self.shadowing_db
+
     def believed_map_db(self) -> np.ndarray:
-        """The map the base and robots plan with: the true map (``exact``) or the mean map (``no_multipath``)."""
-        return self.true_map_db() if self.params.knowledge == "exact" else self.mean_map_db()
+        """The map the base and robots plan with: the true map (``exact``) or the modelled map (``no_multipath``:
+        neither the multipath nor the random shadowing field, which a base cannot know without measuring)."""
+        return self.true_map_db() if self.params.knowledge == "exact" else self.modelled_map_db()
 
     def believed_snr_db(self, points_m: np.ndarray) -> np.ndarray:
         """The believed map at the cells holding ``points_m`` (P, 2): the SNR the nodes plan with there."""
