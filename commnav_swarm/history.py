@@ -31,10 +31,7 @@ from commnav_swarm.messages import (
     Tick,
 )
 from commnav_swarm.model.channel import BASE_NODE as BASE_CODE
-
-KINDS = ("meas", "info", "ctrl", "beacon")
-
-UPLINK_KINDS = ("meas", "info")
+from commnav_swarm.protocol.packets import KINDS, UPLINK_KINDS
 
 
 @dataclass

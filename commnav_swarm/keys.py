@@ -1,20 +1,6 @@
-"""The key-expression scheme, in one place. All keys live under ``commnav/<swarm>/``.
-
-| key (under commnav/<swarm>/)  | message        | publisher     | subscribers                  |
-|-------------------------------|----------------|---------------|------------------------------|
-| tick                          | Tick           | world         | robots, channel, base, recorder |
-| tx/<src>                      | Outbox         | robots, base  | channel                      |
-| rx/<dst>                      | Inbox          | channel       | the node <dst>, recorder     |
-| links                         | LinkBatch      | channel       | recorder                     |
-| estimate                      | Estimate       | base          | recorder, supervisor         |
-| report/<robot>                | RobotReport    | robot         | world, recorder              |
-| event/<node>                  | NodeEvent      | any node      | recorder, supervisor         |
-| claim/<token>                 | query → robot id (JSON) | robot without --id | world (queryable)  |
-| alive/<node>                  | liveliness token | every node  | world, channel, recorder     |
-
-Nodes: ``world``, ``channel``, ``base``, ``recorder`` and robots named by their index (``0``, ``1``, ...). A packet's
-kind follows from its message type: ``meas`` (Measurement), ``info`` (LocalEstimate), ``ctrl`` (Control), ``beacon``
-(Beacon, addressed to ``all``: the proxy fans it out to every other live robot, one decision per link).
+"""Key expressions of one swarm, and the checks every node applies at its edge. All keys live under
+``commnav/<swarm>/``; which type each key carries, who sends it and who reads it is the table in
+:mod:`commnav_swarm.protocol.keyspace`, and the packet kinds are :mod:`commnav_swarm.protocol.packets`.
 """
 
 from __future__ import annotations
@@ -23,37 +9,41 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 from commnav_swarm.messages import (
-    KIND_OF,
-    Control,
-    Estimate,
     Inbox,
     LinkBatch,
     LocalEstimate,
     Message,
-    NodeEvent,
     Outbox,
     RejectedMessage,
     RobotReport,
-    Tick,
     decode,
 )
+from commnav_swarm.protocol import keyspace
+from commnav_swarm.protocol.names import (  # re-exported: the rest of the package names nodes through this module
+    BASE,
+    BROADCAST,
+    CHANNEL,
+    RECORDER,
+    ROOT,
+    SUPERVISOR,
+    WORLD,
+    node_robot,
+    robot_node,
+)
+from commnav_swarm.protocol.packets import BY_KIND, BY_TYPE
 
-ROOT = "commnav"
-BASE = "base"
-WORLD = "world"
-CHANNEL = "channel"
-RECORDER = "recorder"
-BROADCAST = "all"
-
-
-def robot_node(robot: int) -> str:
-    """Node name of robot ``robot`` (its index as text)."""
-    return str(robot)
-
-
-def node_robot(node: str) -> int | None:
-    """The robot index of a node name, or None for world/channel/base/recorder."""
-    return int(node) if node.isdigit() else None
+__all__ = [
+    "BASE",
+    "BROADCAST",
+    "CHANNEL",
+    "RECORDER",
+    "ROOT",
+    "SUPERVISOR",
+    "WORLD",
+    "Keys",
+    "node_robot",
+    "robot_node",
+]
 
 
 @dataclass(frozen=True)
@@ -137,14 +127,15 @@ class Keys:
 
     def envelope_error(self, key: str, msg: Message, robots: int) -> tuple[str, str] | None:
         """(reason, detail) if ``msg`` cannot have come from the node its key names, names a robot outside
-        0..robots−1, carries a packet its author may not send (meas/info go to the base, beacons to all robots,
-        controls come from the base), or an information matrix that is not positive definite; None if consistent.
-        Every node and the recorder apply this check, to the message and to every packet it carries."""
-        parts = self.relative(key).split("/")
-        expected = _sender_of(parts)
+        0..robots−1, carries a packet its author may not send (the direction and owner of its kind in the packet
+        table), a link decision of an unknown kind, or an information matrix that is not positive definite; None if
+        consistent. Every node and the recorder apply this check, to the message and to every packet it carries."""
+        relative = self.relative(key)
+        parts = relative.split("/")
+        expected = keyspace.sender_of(relative)
         if expected is not None and msg.sender != expected:
             return "sender_mismatch", f"{type(msg).__name__} on {key} from {msg.sender!r}, expected {expected!r}"
-        named = [parts[1]] if parts[0] in ("tx", "rx", "report", "event") and len(parts) == 2 else []
+        named = [parts[1]] if len(parts) == 2 else []
         problem = _robots_in_range([*named, *_robot_fields(msg)], robots)
         if problem is not None:
             return problem
@@ -153,6 +144,10 @@ class Keys:
                 problem = self._packet_error(msg, packet.peer, packet.msg, parts, robots)
                 if problem is not None:
                     return problem
+        elif isinstance(msg, LinkBatch):
+            unknown = sorted({d.kind for d in msg.decisions} - set(BY_KIND))
+            if unknown:
+                return "unknown_kind", f"link decisions of kind {unknown[0]!r}"
         elif isinstance(msg, RobotReport) and str(msg.robot) != msg.sender:
             return "sender_mismatch", f"report of robot {msg.robot} from {msg.sender!r}"
         return None
@@ -167,18 +162,14 @@ class Keys:
             return "step_mismatch", f"a step-{inner.step} packet in a step-{envelope.step} {type(envelope).__name__}"
         if inner.sender != author:
             return "sender_mismatch", f"a packet from {inner.sender!r} in the {type(envelope).__name__} of {author}"
-        kind = KIND_OF[type(inner)]
-        allowed = {"meas": (False, BASE), "info": (False, BASE), "beacon": (False, BROADCAST), "ctrl": (True, None)}
-        from_base, to = allowed[kind]
-        if (
-            (author == BASE) != from_base
-            or (to is not None and outgoing and addressee != to)
-            or (to == BASE and not outgoing and addressee != BASE)
-        ):
-            return "wrong_direction", f"a {kind} packet from {author} to {addressee}"
-        owner = addressee if isinstance(inner, Control) else author
-        if str(inner.robot) != owner:
-            return "sender_mismatch", f"robot {inner.robot} in a {kind} packet of {owner}"
+        spec = BY_TYPE.get(type(inner))
+        if spec is None:
+            return "unknown_kind", f"a {type(inner).__name__} is not a packet kind"
+        if not _direction_ok(spec.direction, author, addressee, outgoing):
+            return "wrong_direction", f"a {spec.kind} packet from {author} to {addressee}"
+        owner = author if spec.owner == "author" else addressee
+        if str(getattr(inner, "robot", owner)) != owner:
+            return "sender_mismatch", f"robot {getattr(inner, 'robot', '?')} in a {spec.kind} packet of {owner}"
         if isinstance(inner, LocalEstimate) and not _positive_definite(inner.Y):
             return "invalid", "an information matrix Y that is not symmetric positive definite"
         return _robots_in_range([peer], robots)
@@ -188,37 +179,25 @@ class Keys:
         return key[len(self.prefix) + 1 :] if key.startswith(self.prefix + "/") else key
 
 
-_SINGLE: dict[str, type[Message]] = {"tick": Tick, "estimate": Estimate, "links": LinkBatch}
-_BY_FIRST: dict[tuple[str, int], type[Message]] = {
-    ("tx", 2): Outbox,
-    ("rx", 2): Inbox,
-    ("report", 2): RobotReport,
-    ("event", 2): NodeEvent,
-}
-
-
 @lru_cache(maxsize=65536)
 def _expected_type(prefix: str, key: str) -> type[Message] | None:
     if not key.startswith(prefix + "/"):
         return None
-    parts = key[len(prefix) + 1 :].split("/")
-    if len(parts) == 1:
-        return _SINGLE.get(parts[0])
-    return _BY_FIRST.get((parts[0], len(parts)))
+    spec = keyspace.spec_of(key[len(prefix) + 1 :])
+    return spec.message if spec is not None else None
 
 
-def _sender_of(parts: list[str]) -> str | None:
-    """The node a key says published it."""
-    head = parts[0]
-    if head == "tick":
-        return WORLD
-    if head == "estimate":
-        return BASE
-    if head in ("links", "rx"):
-        return CHANNEL
-    if head in ("tx", "report", "event") and len(parts) == 2:
-        return parts[1]
-    return None
+def _direction_ok(direction: str, author: str, addressee: str, outgoing: bool) -> bool:
+    """Does a packet from ``author`` to ``addressee`` go the way its kind goes? (An Inbox's addressee is the node
+    the inbox is for; a fanned-out beacon arrives addressed to one robot.)"""
+    from_base = author == BASE
+    if direction == "downlink":
+        return from_base and addressee.isdigit()
+    if from_base:
+        return False
+    if direction == "uplink":
+        return addressee == BASE
+    return addressee == BROADCAST if outgoing else addressee.isdigit()
 
 
 def _robot_fields(msg: Message) -> list[str]:

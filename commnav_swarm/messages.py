@@ -118,10 +118,8 @@ class RobotReport(Message, kw_only=True):
 
 
 PacketMessage = Measurement | LocalEstimate | Control | Beacon
-"""What robots and the base send each other (through the proxy)."""
-
-KIND_OF: dict[type, str] = {Measurement: "meas", LocalEstimate: "info", Control: "ctrl", Beacon: "beacon"}
-"""The kind of a packet, by its message type (``meas``, ``info``, ``ctrl``, ``beacon``)."""
+"""What robots and the base send each other (through the proxy); each has its entry (kind, direction, owner) in
+:mod:`commnav_swarm.protocol.packets`."""
 
 
 class Addressed(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):

@@ -6,16 +6,21 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from commnav_swarm.messages import Addressed, Message, Outbox
+from commnav_swarm.protocol.packets import kind_of
 
 
 @dataclass(frozen=True, slots=True)
 class Packet:
-    """``msg`` sent by node ``src`` to node ``dst`` (``all`` for a robot beacon) as ``kind`` (see keys)."""
+    """``msg`` sent by node ``src`` to node ``dst`` (``all`` for a robot beacon); its kind follows from the message
+    type (:mod:`commnav_swarm.protocol.packets`)."""
 
     src: str
     dst: str
-    kind: str
     msg: Message
+
+    @property
+    def kind(self) -> str:
+        return kind_of(self.msg)
 
 
 def outbox(step: int, sender: str, phase: str, packets: list[Packet]) -> Outbox:

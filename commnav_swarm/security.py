@@ -28,6 +28,8 @@ from pathlib import Path
 from typing import Any
 
 from commnav_swarm.keys import BASE, CHANNEL, RECORDER, WORLD, Keys, robot_node
+from commnav_swarm.protocol import keyspace
+from commnav_swarm.protocol.names import role_of
 
 CA = "ca.crt"
 
@@ -38,37 +40,15 @@ def identity(node: str) -> str:
 
 
 def _role_keys(keys: Keys, node: str) -> dict[str, list[str]]:
-    """What a node publishes, subscribes to, and which liveliness tokens it declares and watches."""
-    p = keys.prefix
-    common_in = [keys.tick, keys.event(WORLD)]
-    if node == WORLD:
-        return {
-            "put": [keys.tick, keys.event(WORLD)],
-            "sub": [keys.reports],
-            "watch": [keys.alive_all],
-            "serve": [keys.claim_all],
-        }
-    if node == CHANNEL:
-        return {
-            "put": [f"{p}/rx/*", keys.links, keys.event(CHANNEL)],
-            "sub": [*common_in, keys.tx_all],
-            "watch": [keys.alive_all],
-            "serve": [],
-        }
-    if node == BASE:
-        return {
-            "put": [keys.tx(BASE), keys.estimate, keys.event(BASE)],
-            "sub": [*common_in, keys.rx(BASE)],
-            "watch": [],
-            "serve": [],
-        }
-    if node == RECORDER:
-        return {"put": [keys.event(RECORDER)], "sub": [keys.everything], "watch": [keys.alive_all], "serve": []}
+    """What a node publishes, subscribes to, which liveliness tokens it watches and which queries it answers —
+    all read off the protocol table (:mod:`commnav_swarm.protocol.keyspace`)."""
+    role = role_of(node)
+    absolute = lambda patterns: [f"{keys.prefix}/{p}" for p in patterns]  # noqa: E731
     return {
-        "put": [keys.tx(node), keys.report(int(node)), keys.event(node)],
-        "sub": [*common_in, keys.rx(node)],
-        "watch": [],
-        "serve": [],
+        "put": absolute(keyspace.publications(role, node)),
+        "sub": absolute(keyspace.subscriptions(role, node)),
+        "watch": [keys.alive_all] if role in keyspace.token_watchers() else [],
+        "serve": absolute([q for q, server in keyspace.query_servers().items() if server == role]),
     }
 
 

@@ -9,7 +9,7 @@ period with whatever has arrived; later packets are dropped and their lateness i
 
 from __future__ import annotations
 
-from commnav_swarm.keys import BASE, WORLD
+from commnav_swarm.keys import BASE
 from commnav_swarm.messages import Tick
 from commnav_swarm.nodes.common import FUSE_SHARE, InboxNode, NodeOptions, main_of
 from commnav_swarm.nodes.inbox import InboxBuffer
@@ -27,8 +27,7 @@ class BaseNode(InboxNode):
     def run_node(self) -> int:
         rt = self.rt
         rt.open()
-        for pattern in (rt.keys.tick, rt.keys.rx(BASE), rt.keys.event(WORLD)):
-            rt.subscribe(pattern)
+        rt.subscribe_inputs()
         rt.announce()
         state = base.start(self.env)
         while self.next_step():

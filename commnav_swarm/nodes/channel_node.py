@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import time
 
-from commnav_swarm.keys import BASE, CHANNEL, WORLD, robot_node
+from commnav_swarm.keys import BASE, CHANNEL, robot_node
 from commnav_swarm.messages import Outbox, Tick
 from commnav_swarm.nodes.common import NodeLoop, NodeOptions, main_of
 from commnav_swarm.nodes.runtime import Inbound, Liveness
@@ -86,8 +86,7 @@ class ChannelNode(NodeLoop):
     def run_node(self) -> int:
         rt = self.rt
         rt.open()
-        for pattern in (rt.keys.tick, rt.keys.tx_all, rt.keys.event(WORLD)):
-            rt.subscribe(pattern)
+        rt.subscribe_inputs()
         rt.watch_liveliness()
         rt.announce()
         while self.next_step():

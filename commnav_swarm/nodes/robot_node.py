@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import uuid
 
-from commnav_swarm.keys import WORLD, robot_node
+from commnav_swarm.keys import robot_node
 from commnav_swarm.messages import Tick
 from commnav_swarm.nodes.common import ACT_SHARE, InboxNode, NodeOptions
 from commnav_swarm.nodes.inbox import InboxBuffer
@@ -52,9 +52,7 @@ class RobotNode(InboxNode):
             self.inbox.me = rt.name
         if not 0 <= self.robot_id < len(self.scn.robots):
             raise RuntimeError(f"robot id {self.robot_id} is not in the scenario (0..{len(self.scn.robots) - 1})")
-        me = robot_node(self.robot_id)
-        for pattern in (rt.keys.tick, rt.keys.rx(me), rt.keys.event(WORLD)):
-            rt.subscribe(pattern)
+        rt.subscribe_inputs()
         rt.announce()
         state = robot.start(self.env, self.robot_id)
         while self.next_step():

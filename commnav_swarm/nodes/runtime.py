@@ -26,6 +26,8 @@ from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions
 from commnav_swarm.health import Heartbeat
 from commnav_swarm.keys import Keys
 from commnav_swarm.messages import STOPPED, Message, NodeEvent, RejectedMessage
+from commnav_swarm.protocol import keyspace
+from commnav_swarm.protocol.names import role_of
 
 
 @dataclass(frozen=True, slots=True)
@@ -143,6 +145,11 @@ class NodeRuntime:
     def subscribe(self, pattern: str) -> None:
         assert self.bus is not None
         self.bus.subscribe(pattern, self._on_sample)
+
+    def subscribe_inputs(self) -> None:
+        """Subscribe to every key this node reads, as the protocol table lists them for its role and name."""
+        for pattern in keyspace.subscriptions(role_of(self.name), self.name):
+            self.subscribe(f"{self.keys.prefix}/{pattern}")
 
     def watch_liveliness(self) -> None:
         assert self.bus is not None

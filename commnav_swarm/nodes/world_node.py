@@ -119,7 +119,7 @@ class WorldNode(NodeLoop):
     def run_node(self) -> int:
         rt = self.rt
         bus = rt.open()
-        rt.subscribe(rt.keys.reports)
+        rt.subscribe_inputs()
         rt.watch_liveliness()
         bus.serve(rt.keys.claim_all, self.answer_claim)
         rt.announce()

@@ -83,7 +83,6 @@ def _controls(k: int, x_hat: np.ndarray, arrived: dict[int, Measurement], env: E
         Packet(
             BASE,
             robot_node(int(j)),
-            "ctrl",
             Control(step=k, sender=BASE, robot=int(j), u_m=(float(uj[0]), float(uj[1]))),
         )
         for j, uj in zip(connected, u, strict=True)

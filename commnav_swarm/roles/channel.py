@@ -19,7 +19,7 @@ import numpy as np
 
 from commnav_swarm.environment import Environment
 from commnav_swarm.keys import BASE, BROADCAST, CHANNEL, node_robot, robot_node
-from commnav_swarm.messages import KIND_OF, Addressed, Inbox, LinkBatch, LinkDecision, Outbox, Tick
+from commnav_swarm.messages import Addressed, Inbox, LinkBatch, LinkDecision, Outbox, Tick
 from commnav_swarm.model.channel import delivered
 from commnav_swarm.packet import Packet
 
@@ -37,7 +37,7 @@ class Routed:
 def unpack(outboxes: list[Outbox]) -> list[Packet]:
     """The packets of some outboxes, in sender order (robots by index, the base last)."""
     order = sorted(outboxes, key=lambda o: (o.sender == BASE, int(o.sender) if o.sender.isdigit() else 0))
-    return [Packet(o.sender, a.peer, KIND_OF[type(a.msg)], a.msg) for o in order for a in o.packets]
+    return [Packet(o.sender, a.peer, a.msg) for o in order for a in o.packets]
 
 
 def expand(packets: list[Packet], tick: Tick) -> list[Packet]:
@@ -45,7 +45,7 @@ def expand(packets: list[Packet], tick: Tick) -> list[Packet]:
     out: list[Packet] = []
     for p in packets:
         if p.dst == BROADCAST:
-            out.extend(Packet(p.src, robot_node(j), p.kind, p.msg) for j in tick.robots if robot_node(j) != p.src)
+            out.extend(Packet(p.src, robot_node(j), p.msg) for j in tick.robots if robot_node(j) != p.src)
         else:
             out.append(p)
     return out
@@ -135,7 +135,7 @@ def route_now(outbox: Outbox, tick: Tick, env: Environment) -> Routed:
 
 def inbox_packets(inbox: Inbox, me: str) -> list[Packet]:
     """An Inbox as the packets a role's step takes."""
-    return [Packet(a.peer, me, KIND_OF[type(a.msg)], a.msg) for a in inbox.packets]
+    return [Packet(a.peer, me, a.msg) for a in inbox.packets]
 
 
 def _batch(k: int, phase: str, decisions: list[tuple[Packet, LinkDecision]]) -> LinkBatch:

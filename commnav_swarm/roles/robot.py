@@ -50,7 +50,7 @@ def sense(s: RobotState, tick: Tick, env: Environment) -> tuple[RobotState, list
     z_m = measure(q, np.asarray(tick.target_m), env.sensing, env.scenario.seed, s.robot, k)
     if s.local is None:
         msg = Measurement(step=k, sender=me, robot=s.robot, position_m=s.position_m, z_m=z_m)
-        return s, [Packet(me, BASE, "meas", msg)]
+        return s, [Packet(me, BASE, msg)]
     A, Q = env.target_motion.A, env.target_motion.Q_m2
     predicted = info_filter.predict_for_step(s.local, k, A, Q)
     R = noise_covariance(q, predicted.mean_m, env.sensing)  # built from the robot's own estimate
@@ -67,7 +67,7 @@ def sense(s: RobotState, tick: Tick, env: Environment) -> tuple[RobotState, list
         step=k, sender=me, robot=s.robot, position_m=s.position_m, radius_m=float(env.robot_radii_m[s.robot])
     )
     state = RobotState(s.robot, s.position_m, local)
-    return state, [Packet(me, BASE, "info", info), Packet(me, BROADCAST, "beacon", beacon)]
+    return state, [Packet(me, BASE, info), Packet(me, BROADCAST, beacon)]
 
 
 def act(s: RobotState, tick: Tick, inbox: list[Packet], env: Environment) -> tuple[RobotState, RobotReport]:

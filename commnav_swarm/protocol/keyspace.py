@@ -1,0 +1,175 @@
+"""The key space of a swarm: one entry per key family, with its message type, who publishes it, who reads it.
+
+Everything about keys derives from :data:`KEYS`: which type a key carries and which node must have sent it (the edge
+checks of :class:`commnav_swarm.keys.Keys`), each node's subscriptions (:func:`subscriptions`), the security
+profile's per-identity rules (:mod:`commnav_swarm.security`), and the key table of the README (:func:`readme_table`;
+a test fails when the README and this table disagree).
+
+A pattern's last chunk may be a variable in angle brackets. For ``tx/<src>``, ``report/<robot>``, ``event/<node>`` and
+``alive/<node>`` it names the publishing node (``sender=None``); ``rx/<dst>`` is published by the channel proxy and
+names its receiver. A reader is a role and which keys of the family it reads: ``*`` all of them, ``self`` the one
+naming the reader, or one fixed node (``event/world``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from commnav_swarm.messages import Estimate, Inbox, LinkBatch, Message, NodeEvent, Outbox, RobotReport, Tick
+from commnav_swarm.protocol.names import BASE, CHANNEL, RECORDER, ROBOT, SUPERVISOR, WORLD
+
+NODE_ROLES = (WORLD, CHANNEL, BASE, ROBOT, RECORDER)
+"""Roles that run as nodes of the swarm (every one publishes events and holds a liveliness token)."""
+AUDITORS = (RECORDER,)
+"""Roles that subscribe to the whole key space (``**``): the recorder files garbage on unknown keys too."""
+
+
+@dataclass(frozen=True, slots=True)
+class Reader:
+    role: str
+    which: str = "*"  # "*", "self", or a fixed node name
+
+
+@dataclass(frozen=True, slots=True)
+class KeySpec:
+    """One key family."""
+
+    pattern: str
+    transport: Literal["put", "query", "token"]
+    message: type[Message] | None  # None for claim queries and liveliness tokens
+    publishers: tuple[str, ...]  # roles
+    readers: tuple[Reader, ...]
+    sender: str | None = None  # the node that sends every key of the family, or None: the variable chunk names it
+    note: str = ""  # what the README says instead of the message type (queries, tokens)
+    publisher_note: str = ""  # what the README says about the publishers, where the roles alone would not say it
+
+    @property
+    def head(self) -> str:
+        return self.pattern.split("/", 1)[0]
+
+    @property
+    def variable(self) -> bool:
+        return "/" in self.pattern
+
+
+def _readers(*roles: str, which: str = "*") -> tuple[Reader, ...]:
+    return tuple(Reader(r, which) for r in roles)
+
+
+KEYS: tuple[KeySpec, ...] = (
+    KeySpec("tick", "put", Tick, (WORLD,), _readers(ROBOT, CHANNEL, BASE, RECORDER, SUPERVISOR), sender=WORLD),
+    KeySpec("tx/<src>", "put", Outbox, (ROBOT, BASE), _readers(CHANNEL, RECORDER)),
+    KeySpec(
+        "rx/<dst>",
+        "put",
+        Inbox,
+        (CHANNEL,),
+        (*_readers(BASE, ROBOT, which="self"), Reader(RECORDER)),
+        sender=CHANNEL,
+    ),
+    KeySpec("links", "put", LinkBatch, (CHANNEL,), _readers(RECORDER, SUPERVISOR), sender=CHANNEL),
+    KeySpec("estimate", "put", Estimate, (BASE,), _readers(RECORDER, SUPERVISOR), sender=BASE),
+    KeySpec("report/<robot>", "put", RobotReport, (ROBOT,), _readers(WORLD, RECORDER, SUPERVISOR)),
+    KeySpec(
+        "event/<node>",
+        "put",
+        NodeEvent,
+        NODE_ROLES,
+        (*_readers(RECORDER, SUPERVISOR), *_readers(ROBOT, CHANNEL, BASE, which=WORLD)),
+    ),
+    KeySpec(
+        "claim/<token>",
+        "query",
+        None,
+        (ROBOT,),
+        _readers(WORLD),
+        note='query → `{"robot": j}`',
+        publisher_note="robots started without `--id`",
+    ),
+    KeySpec("alive/<node>", "token", None, NODE_ROLES, _readers(WORLD, CHANNEL, RECORDER), note="liveliness token"),
+)
+
+_BY_HEAD: dict[tuple[str, bool], KeySpec] = {(k.head, k.variable): k for k in KEYS}
+
+
+def spec_of(relative_key: str) -> KeySpec | None:
+    """The family of a key relative to ``commnav/<swarm>/`` (``tick``, ``tx/3``), or None outside the scheme."""
+    parts = relative_key.split("/")
+    if len(parts) > 2 or not all(parts):
+        return None
+    return _BY_HEAD.get((parts[0], len(parts) == 2))
+
+
+def sender_of(relative_key: str) -> str | None:
+    """The node a message on this key must come from (None for keys without messages or outside the scheme)."""
+    spec = spec_of(relative_key)
+    if spec is None or spec.message is None:
+        return None
+    return spec.sender if spec.sender is not None else relative_key.split("/", 1)[1]
+
+
+def _instance(spec: KeySpec, which: str, name: str) -> str:
+    if not spec.variable:
+        return spec.pattern
+    chunk = {"*": "*", "self": name}.get(which, which)
+    return f"{spec.head}/{chunk}"
+
+
+def subscriptions(role: str, name: str) -> list[str]:
+    """The message keys (relative patterns) a node of ``role`` named ``name`` subscribes to."""
+    if role in AUDITORS:
+        return ["**"]
+    return [
+        _instance(spec, reader.which, name)
+        for spec in KEYS
+        if spec.transport == "put"
+        for reader in spec.readers
+        if reader.role == role
+    ]
+
+
+def publications(role: str, name: str) -> list[str]:
+    """The message keys (relative patterns) a node of ``role`` named ``name`` may put."""
+    out = []
+    for spec in KEYS:
+        if spec.transport == "put" and role in spec.publishers:
+            out.append(_instance(spec, "*" if spec.sender is not None else "self", name))
+    return out
+
+
+def token_watchers() -> tuple[str, ...]:
+    """Roles that watch the liveliness tokens of the swarm."""
+    return tuple(r.role for spec in KEYS if spec.transport == "token" for r in spec.readers)
+
+
+def query_servers() -> dict[str, str]:
+    """Query key family (relative pattern with ``*``) → the role that answers it."""
+    return {f"{spec.head}/*": r.role for spec in KEYS if spec.transport == "query" for r in spec.readers}
+
+
+def _role_list(roles: tuple[str, ...]) -> str:
+    if set(roles) >= set(NODE_ROLES):
+        return "every node"
+    return ", ".join("robots" if r == ROBOT else r for r in roles)
+
+
+def readme_table() -> str:
+    """The README's key table (markdown), generated from :data:`KEYS`."""
+    rows = ["| key | message type | publisher | subscribers |", "|---|---|---|---|"]
+    for spec in KEYS:
+        kind = spec.note or spec.message.__name__  # type: ignore[union-attr]
+        groups: dict[str, list[str]] = {}
+        for r in spec.readers:
+            groups.setdefault(r.which, []).append(r.role)
+        readers = []
+        for which, roles in groups.items():
+            text = _role_list(tuple(roles))
+            if which == "self":
+                text = f"the node `<{spec.pattern.split('<', 1)[1]}` ({text})"
+            elif which != "*":
+                text = f"{text} (`{spec.head}/{which}`)"
+            readers.append(text)
+        publishers = spec.publisher_note or _role_list(spec.publishers)
+        rows.append(f"| `{spec.pattern}` | {kind} | {publishers} | {'; '.join(readers)} |")
+    return "\n".join(rows)

@@ -1,0 +1,74 @@
+"""The protocol table is the one source: the README's key table, the edge checks, the access rules and the history
+codes all follow it, and what it does not know is rejected, never a crash."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from commnav_swarm import messages as m
+from commnav_swarm.keys import Keys
+from commnav_swarm.protocol import KEYS, KINDS, PACKETS, keyspace, readme_table
+from commnav_swarm.security import access_control
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+KEYS_ = Keys()
+
+
+def test_the_readme_key_table_is_the_protocol_table() -> None:
+    assert readme_table() in README.read_text()
+
+
+def test_every_message_type_has_a_key_or_is_a_packet_or_part_of_one() -> None:
+    on_keys = {k.message for k in KEYS if k.message is not None}
+    packets = {p.message for p in PACKETS}
+    assert set(m.MESSAGE_TYPES) == on_keys | packets | {m.LinkDecision}
+
+
+def test_a_link_decision_of_an_unknown_kind_is_rejected() -> None:
+    decision = m.LinkDecision(
+        step=1, sender="channel", src="0", dst="base", kind="telepathy", mean_snr_db=20.0, snr_db=20.0,
+        threshold_db=10.0, delivered=True,
+    )  # fmt: skip
+    batch = m.LinkBatch(step=1, sender="channel", phase="route_up", decisions=(decision,))
+    with pytest.raises(m.RejectedMessage) as caught:
+        KEYS_.accept(KEYS_.links, m.encode(batch), 4)
+    assert caught.value.reason == "unknown_kind"
+
+
+def test_a_packet_of_a_type_that_is_no_packet_kind_is_rejected() -> None:
+    payload = (
+        b'{"type":"Outbox","step":1,"sender":"0","phase":"sense","packets":[{"peer":"base","msg":'
+        b'{"type":"Tick","step":1,"sender":"0","t_s":0.0,"target_m":[0,0],"robots":[],"positions_m":[]}}]}'
+    )
+    with pytest.raises(m.RejectedMessage):
+        KEYS_.accept(KEYS_.tx("0"), payload, 4)
+
+
+@pytest.mark.parametrize(
+    ("packet", "peer", "sender", "reason"),
+    [
+        (m.Control(step=1, sender="0", robot=0, u_m=(0.0, 0.0)), "base", "0", "wrong_direction"),
+        (m.Beacon(step=1, sender="0", robot=0, position_m=(0.0, 0.0), radius_m=1.0), "base", "0", "wrong_direction"),
+        (m.Measurement(step=1, sender="1", robot=0, position_m=(0, 0), z_m=(0, 0)), "base", "1", "sender_mismatch"),
+    ],
+)
+def test_packet_direction_and_owner_follow_the_packet_table(packet, peer: str, sender: str, reason: str) -> None:
+    box = m.Outbox(step=1, sender=sender, phase="sense", packets=(m.Addressed(peer=peer, msg=packet),))
+    with pytest.raises(m.RejectedMessage) as caught:
+        KEYS_.accept(KEYS_.tx(sender), m.encode(box), 4)
+    assert caught.value.reason == reason
+
+
+def test_the_access_rules_are_the_table_s_publications_and_subscriptions() -> None:
+    acl = access_control("default", robots=2)
+    rules = {r["id"]: r["key_exprs"] for r in acl["rules"]}
+    for role, name, who in (("robot", "1", "robot-1"), ("base", "base", "base"), ("channel", "channel", "channel")):
+        assert rules[f"{who}-publish"] == [f"{KEYS_.prefix}/{p}" for p in keyspace.publications(role, name)]
+        assert rules[f"{who}-subscribe"] == [f"{KEYS_.prefix}/{p}" for p in keyspace.subscriptions(role, name)]
+    assert f"{KEYS_.prefix}/rx/0" not in rules["robot-1-subscribe"]  # a robot reads only its own inbox
+
+
+def test_history_codes_are_the_packet_table_order() -> None:
+    assert tuple(p.kind for p in PACKETS) == KINDS == ("meas", "info", "ctrl", "beacon")  # hashed: append only
