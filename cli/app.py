@@ -319,6 +319,24 @@ def report(
     typer.echo(f"wrote {', '.join(FIGURES)} and summary.json to {out}")
 
 
+ExecutorOpt = Annotated[
+    str,
+    typer.Option(
+        "--executor",
+        help="local (worker processes on this machine) or dask (dask.distributed, the [dask] extra: a LocalCluster, "
+        "or the cluster of --scheduler).",
+    ),
+]
+SchedulerOpt = Annotated[
+    str | None,
+    typer.Option("--scheduler", help="With --executor dask: a running Dask scheduler, tcp://HOST:8786."),
+]
+JobsOpt = Annotated[
+    int | None,
+    typer.Option("--jobs", help="Worker processes of the local pool or the Dask LocalCluster (default: all cores)."),
+]
+
+
 @app.command()
 def sweep(
     scenario: ScenarioOpt = "fig4",
@@ -326,7 +344,7 @@ def sweep(
         list[str] | None, typer.Option("--vary", help="key=v1,v2,… (repeatable; the product is swept).")
     ] = None,
     runs: Annotated[int, typer.Option("--runs", help="Runs (seeds) per combination.")] = 20,
-    jobs: Annotated[int | None, typer.Option("--jobs", help="Worker processes (default: all cores).")] = None,
+    jobs: JobsOpt = None,
     out: Annotated[Path, typer.Option("--out", help="Output directory (re-use it to resume).")] = Path("sweep"),
     steps: StepsOpt = None,
     seed: Annotated[int, typer.Option("--seed", help="Base seed; run r uses a seed derived from it and r.")] = 0,
@@ -334,11 +352,14 @@ def sweep(
     transport: Annotated[str, typer.Option("--transport", help="inprocess, or zenoh (full process stack).")] = (
         "inprocess"
     ),
+    executor: ExecutorOpt = "local",
+    scheduler: SchedulerOpt = None,
 ) -> None:
     """Monte Carlo sweep over scenario values × runs → results.csv (tidy) and sweep.png (95 % CI)."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
+    from commnav_swarm.analysis.executors import open_executor
     from commnav_swarm.analysis.sweep import TRANSPORTS, SweepSpec, parse_vary, run_sweep
 
     if transport not in TRANSPORTS:
@@ -349,22 +370,25 @@ def sweep(
     spec.check()  # every --vary and --set value against the scenario, before any run starts
     output_dir(out, "--out")
     console = Console(stderr=True)
-    with Progress(
-        TextColumn("[bold]sweep"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("ETA"),
-        TimeRemainingColumn(),
-        TextColumn("{task.fields[last]}"),
-        console=console,
-    ) as bar:
+    with (
+        open_executor(executor, scheduler, jobs) as runner,
+        Progress(
+            TextColumn("[bold]sweep"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("ETA"),
+            TimeRemainingColumn(),
+            TextColumn("{task.fields[last]}"),
+            console=console,
+        ) as bar,
+    ):
         task = bar.add_task("sweep", total=None, last="")
 
         def progress(done: int, total: int, point) -> None:
             bar.update(task, completed=done, total=total, last=point.label if point else "")
 
         try:
-            outcome = run_sweep(spec, out, jobs, progress)
+            outcome = run_sweep(spec, out, on_progress=progress, executor=runner)
         except KeyboardInterrupt:
             saved = len(list((out / "runs").glob("*.json")))
             typer.echo(f"commnav: interrupted; {saved} finished runs are saved in {out}: run again to resume", err=True)
@@ -387,24 +411,30 @@ def paper(
     out: Annotated[Path, typer.Option("--out", help="Output directory.")] = Path("paper"),
     runs: Annotated[int, typer.Option("--runs", help="Paired seeds per experiment (each preset, model, K).")] = 20,
     steps: StepsOpt = None,
-    jobs: Annotated[int | None, typer.Option("--jobs", help="Worker processes (default: all cores).")] = None,
+    jobs: JobsOpt = None,
+    executor: ExecutorOpt = "local",
+    scheduler: SchedulerOpt = None,
 ) -> None:
     """Regenerate the paper's Figs. 3–9 and judge each of its claims on paired seeds (claims.json, README.md)."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
+    from commnav_swarm.analysis.executors import open_executor
     from commnav_swarm.analysis.paper import make_paper
 
     if runs < 2:
         fail("--runs must be at least 2 (the figures show 95 % confidence intervals)")
     output_dir(out, "--out")
-    with Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeRemainingColumn(),
-        console=Console(stderr=True),
-    ) as bar:
+    with (
+        open_executor(executor, scheduler, jobs) as runner,
+        Progress(
+            TextColumn("[bold]{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeRemainingColumn(),
+            console=Console(stderr=True),
+        ) as bar,
+    ):
         tasks: dict[str, Any] = {}
 
         def progress(stage: str, done: int, total: int, _point) -> None:
@@ -412,7 +442,7 @@ def paper(
                 tasks[stage] = bar.add_task(stage, total=total)
             bar.update(tasks[stage], completed=done, total=total)
 
-        found = make_paper(out, runs, steps, jobs, progress)
+        found = make_paper(out, runs, steps, on_progress=progress, executor=runner)
     for c in found:
         typer.echo(f"Fig. {c['figure']}{' (' + c['multipath'] + ')' if 'multipath' in c else ''}: {c['verdict']}")
     typer.echo(f"wrote fig3.png … fig9.png, fig6.csv, fig9.csv, claims.json and README.md to {out}")

@@ -18,6 +18,7 @@ import numpy as np
 
 from commnav_swarm import sim
 from commnav_swarm.analysis import claims, report
+from commnav_swarm.analysis.executors import Executor
 from commnav_swarm.analysis.sweep import Point, SweepSpec, ci_bars, mean_ci95, run_sweep
 from commnav_swarm.history import History
 from commnav_swarm.runs import prepare
@@ -46,11 +47,13 @@ def make_paper(
     steps: int | None = None,
     jobs: int | None = None,
     on_progress: Callable[[str, int, int, Point | None], None] | None = None,
+    executor: Executor | None = None,
 ) -> list[dict[str, Any]]:
     """Write fig3.png … fig9.png, fig6.csv, fig9.csv, claims.json and README.md into ``out``; return the claims.
 
     Every experiment uses the same ``runs`` seeds (paired seeds, see :mod:`commnav_swarm.analysis.claims`); its
-    runs are kept under ``out/runs/<experiment>/``, so an interrupted ``commnav paper`` resumes."""
+    runs are kept under ``out/runs/<experiment>/``, so an interrupted ``commnav paper`` resumes. The experiments'
+    runs go to ``executor`` (default: ``jobs`` local worker processes; see :func:`run_sweep`)."""
     out.mkdir(parents=True, exist_ok=True)
     progress = on_progress or (lambda *_: None)
     for fig in ("fig3", "fig4", "fig7", "fig8"):
@@ -68,7 +71,7 @@ def make_paper(
 
     def experiment(name: str, preset: str, vary: tuple[tuple[str, tuple[str, ...]], ...]) -> list:
         spec = SweepSpec(preset, vary, runs, base_seed=0, steps=steps)
-        outcome = run_sweep(spec, out / "runs" / name, jobs, lambda d, t, p, n=name: progress(n, d, t, p))
+        outcome = run_sweep(spec, out / "runs" / name, jobs, lambda d, t, p, n=name: progress(n, d, t, p), executor)
         if outcome.failures:
             raise RuntimeError(f"{name}: {len(outcome.failures)} runs failed, e.g. {outcome.failures[0]['error']}")
         return outcome.summaries

@@ -15,17 +15,16 @@ from __future__ import annotations
 import csv
 import hashlib
 import json
-import os
 import subprocess
 import tempfile
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from contextlib import closing
 from dataclasses import asdict, dataclass, field, replace
 from itertools import product
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
+from commnav_swarm.analysis.executors import Executor, LocalExecutor
 from commnav_swarm.errors import UsageError
 
 TRANSPORTS = ("inprocess", "zenoh")
@@ -202,8 +201,13 @@ def run_sweep(
     out_dir: Path,
     jobs: int | None = None,
     on_progress: Callable[[int, int, Point | None], None] | None = None,
+    executor: Executor | None = None,
 ) -> Outcome:
-    """Run every missing point (``jobs`` worker processes), then write results.csv, failures and sweep.png."""
+    """Run every missing point, then write results.csv, failures and sweep.png.
+
+    The points run on ``executor`` (:mod:`commnav_swarm.analysis.executors`; default: ``jobs`` local worker
+    processes). Whatever runs them, each finished run is saved at once and the files are built from the saved runs in
+    point order, so results.csv is the same for every executor and degree of parallelism."""
     out_dir.mkdir(parents=True, exist_ok=True)
     done_dir = out_dir / "runs"
     done_dir.mkdir(exist_ok=True)
@@ -217,8 +221,7 @@ def run_sweep(
     reused = len(todo_all) - len(todo)
     progress = on_progress or (lambda *_: None)
     progress(reused, len(todo_all), None)
-    failures: list[dict[str, Any]] = []
-    jobs = max(1, jobs or os.cpu_count() or 1)
+    failed: dict[str, dict[str, Any]] = {}
 
     def keep(p: Point, result: dict[str, Any]) -> None:
         if result["ok"]:
@@ -228,31 +231,18 @@ def run_sweep(
             tmp.replace(done_dir / f"{p.id}.json")  # atomic: an interrupted write leaves no half file
             finished[p.id] = record
         else:
-            failures.append({**dict(p.values), "run": p.run, "seed": p.seed, "error": result["error"]})
+            failed[p.id] = {**dict(p.values), "run": p.run, "seed": p.seed, "error": result["error"]}
 
     completed = reused
-    if jobs == 1 or len(todo) <= 1:
-        for p in todo:
-            keep(p, _safe_run(p))
+    # closing(): an interrupt while this loop saves a run still shuts the executor's work down at once.
+    with closing((executor or LocalExecutor(jobs)).map_unordered(_safe_run, todo)) as results:
+        for p, result in results:
+            keep(p, result)
             completed += 1
             progress(completed, len(todo_all), p)
-    else:
-        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"))
-        try:
-            pending: dict[Future, Point] = {pool.submit(_safe_run, p): p for p in todo}
-            while pending:
-                ready, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in ready:
-                    p = pending.pop(fut)
-                    keep(p, fut.result())
-                    completed += 1
-                    progress(completed, len(todo_all), p)
-        finally:
-            # On an interrupt, drop what has not started: every finished run is already saved, and a rerun with
-            # the same --out resumes from there.
-            pool.shutdown(wait=False, cancel_futures=True)
 
     rows = [r for p in todo_all if p.id in finished for r in rows_of(p, finished[p.id]["summary"])]
+    failures = [failed[p.id] for p in todo if p.id in failed]  # in point order, as the rows, whatever finished first
     write_csv(out_dir / "results.csv", rows, spec.keys)
     write_failures(out_dir / "failures.csv", failures)
     if rows and spec.vary:

@@ -1,0 +1,239 @@
+"""Where a sweep's runs execute: worker processes on this machine, or a Dask cluster of any size.
+
+An executor has one job — call a function on every item and yield ``(item, result)`` as each one finishes, in any
+order — so :func:`commnav_swarm.analysis.sweep.run_sweep` saves every finished run the moment it arrives (resume),
+moves its progress bar and collects failures the same way whatever runs the work. The function must not raise (the
+sweep passes one that turns a failing run into a result) and must be importable by name where it runs: Dask workers
+need the same environment as the client (the same ``commnav-swarm`` installed; in containers, the project image).
+
+* ``local``: a pool of spawned worker processes (``jobs``, default all cores), or this process when ``jobs`` is 1.
+* ``dask``: ``dask.distributed`` (the ``[dask]`` extra). With a scheduler address the sweep runs on that cluster's
+  workers; without one a ``LocalCluster`` of ``jobs`` single-threaded worker processes is started for the sweep
+  (~1 s) and closed after it. Runs are grouped into tasks so the scheduler's cost per task (0.5–10 ms measured) stays
+  far below the work in a task (see :func:`chunk_size`).
+
+Open an executor with :func:`open_executor` (a context manager): it checks its options and, for Dask, connects or
+starts the cluster once, so a bad or unreachable scheduler is one :class:`~commnav_swarm.errors.UsageError` before
+any run starts, and ``commnav paper`` reuses one cluster for all of its experiments.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections import deque
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from contextlib import contextmanager
+from multiprocessing import get_context
+from typing import Any, Protocol, TypeVar
+from urllib.parse import urlsplit
+
+from commnav_swarm.errors import CommnavError, UsageError
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+EXECUTORS = ("local", "dask")
+SCHEDULER_SCHEMES = ("tcp", "tls")
+CONNECT_TIMEOUT_S = 10.0
+"""How long a scheduler address may take to answer before the sweep gives up (a usage error, exit 2)."""
+WORKER_WAIT_S = 60.0
+"""How long a sweep waits for the first worker to join a scheduler that has none."""
+TASK_S = 1.0
+"""Target compute time of one Dask task: at 0.5–10 ms of scheduling per task that is ≤ 1 % overhead, while the
+progress bar and the saved runs (resume) lag the workers by about a second."""
+TASKS_PER_SLOT = 4
+"""A task never holds more than 1/4 of a worker's share of what is left, so the end of a sweep stays balanced."""
+IN_FLIGHT_PER_SLOT = 2
+"""Tasks submitted per worker thread at a time: one running, one queued, so no worker waits for the client."""
+
+
+class Executor(Protocol):
+    """Runs ``fn`` on every item and yields ``(item, fn(item))`` as each finishes (in any order)."""
+
+    def map_unordered(self, fn: Callable[[T], R], items: Sequence[T]) -> Iterator[tuple[T, R]]: ...
+
+
+class ExecutorLost(CommnavError):
+    """The engine lost work it could not recover (a worker died on the same task repeatedly): the runs finished
+    so far are saved, so running the sweep again resumes (exit code 1)."""
+
+    exit_code = 1
+
+
+class LocalExecutor:
+    """Spawned worker processes on this machine (``jobs``, default all cores); this process when ``jobs`` is 1."""
+
+    def __init__(self, jobs: int | None = None) -> None:
+        self.jobs = max(1, jobs or os.cpu_count() or 1)
+
+    def map_unordered(self, fn: Callable[[T], R], items: Sequence[T]) -> Iterator[tuple[T, R]]:
+        if self.jobs == 1 or len(items) <= 1:
+            for item in items:
+                yield item, fn(item)
+            return
+        pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=get_context("spawn"))
+        try:
+            pending: dict[Future, T] = {pool.submit(fn, item): item for item in items}
+            while pending:
+                ready, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in ready:
+                    yield pending.pop(fut), fut.result()
+        finally:
+            # On an interrupt (or a consumer that stops early), drop what has not started: the caller has already
+            # saved every result it was given.
+            pool.shutdown(wait=False, cancel_futures=True)
+
+
+def chunk_size(remaining: int, slots: int, seconds_per_item: float | None) -> int:
+    """How many items the next Dask task gets: enough for :data:`TASK_S` of work at the measured mean time per item
+    (1 until a first item has been timed), never more than ``remaining / (TASKS_PER_SLOT × slots)``."""
+    if seconds_per_item is None or remaining <= 0:
+        return 1
+    by_time = max(1, int(TASK_S / max(seconds_per_item, 1e-9)))
+    share = max(1, math.ceil(remaining / (TASKS_PER_SLOT * max(slots, 1))))
+    return min(by_time, share)
+
+
+def run_chunk(fn: Callable[[T], R], items: list[T]) -> list[tuple[R, float]]:
+    """A Dask task: ``fn`` on each item, with its compute time in seconds (which sizes the next chunks)."""
+    out = []
+    for item in items:
+        t0 = time.perf_counter()
+        result = fn(item)
+        out.append((result, time.perf_counter() - t0))
+    return out
+
+
+class DaskExecutor:
+    """A ``dask.distributed`` client: runs go to the cluster in chunks (:func:`chunk_size`) and come back with
+    ``as_completed``, so results still arrive a chunk at a time while the sweep runs."""
+
+    def __init__(self, client: Any) -> None:
+        self.client = client
+        self.tasks = 0  # tasks submitted (the bench reports it)
+        self.last_chunk_sizes: list[int] = []  # the items per task of the last map_unordered, in submission order
+        self._slots, self._slots_at = 1, -math.inf
+
+    def slots(self) -> int:
+        """Worker threads in the cluster (workers may join or leave during a sweep), asked at most once a second:
+        asking costs a round trip to the scheduler, as much as a task."""
+        now = time.monotonic()
+        if now - self._slots_at > 1.0:
+            self._slots, self._slots_at = max(1, sum(self.client.nthreads().values())), now
+        return self._slots
+
+    def map_unordered(self, fn: Callable[[T], R], items: Sequence[T]) -> Iterator[tuple[T, R]]:
+        from distributed import as_completed
+
+        queue = deque(items)
+        in_flight: dict[Any, tuple[Any, list[T]]] = {}  # future key → (future, its items)
+        timed, seconds = 0, 0.0
+        self.last_chunk_sizes = []
+        running = as_completed()
+
+        def submit() -> None:
+            size = chunk_size(len(queue), self.slots(), seconds / timed if timed else None)
+            chunk = [queue.popleft() for _ in range(min(size, len(queue)))]
+            future = self.client.submit(run_chunk, fn, chunk, pure=False)
+            in_flight[future.key] = (future, chunk)
+            running.add(future)
+            self.tasks += 1
+            self.last_chunk_sizes.append(len(chunk))
+
+        try:
+            for _ in range(IN_FLIGHT_PER_SLOT * self.slots()):
+                if queue:
+                    submit()
+            for future in running:
+                _, chunk = in_flight.pop(future.key)
+                try:
+                    results = future.result()
+                except Exception as exc:
+                    raise ExecutorLost(
+                        f"the Dask cluster lost a task of {len(chunk)} runs ({type(exc).__name__}: {exc}); "
+                        "finished runs are saved: run again to resume"
+                    ) from None
+                for item, (result, dt) in zip(chunk, results, strict=True):
+                    timed, seconds = timed + 1, seconds + dt
+                    yield item, result
+                if queue:
+                    submit()
+        finally:
+            # On an interrupt, forget what is still queued or running: every result handed out is already saved.
+            running.clear()
+            if in_flight:
+                self.client.cancel([f for f, _ in in_flight.values()])
+
+
+def check_scheduler(address: str) -> str:
+    """``tcp://HOST:PORT`` (or ``tls://…``) as given, or a UsageError naming the option and the expected form."""
+    parts = urlsplit(address)
+    try:
+        port = parts.port
+    except ValueError:
+        port = None
+    if parts.scheme not in SCHEDULER_SCHEMES or not parts.hostname or port is None or parts.path not in ("", "/"):
+        raise UsageError(f"--scheduler {address!r}: expected a Dask scheduler address like tcp://HOST:8786")
+    return address
+
+
+@contextmanager
+def open_executor(name: str = "local", scheduler: str | None = None, jobs: int | None = None) -> Iterator[Executor]:
+    """The executor ``name`` (one of :data:`EXECUTORS`), ready to run, closed (with its LocalCluster) on exit.
+
+    ``jobs`` sizes the local pool or the LocalCluster; a scheduler's cluster is sized by the workers started for it,
+    so ``jobs`` with ``scheduler`` is refused, as is a scheduler for the local executor."""
+    if name not in EXECUTORS:
+        raise UsageError(f"--executor must be one of {', '.join(EXECUTORS)}, not {name!r}")
+    if jobs is not None and jobs < 1:
+        raise UsageError("--jobs must be at least 1")
+    if name == "local":
+        if scheduler is not None:
+            raise UsageError("--scheduler needs --executor dask")
+        yield LocalExecutor(jobs)
+        return
+    if scheduler is not None:
+        check_scheduler(scheduler)
+        if jobs is not None:
+            raise UsageError("--jobs sizes the local pool or a LocalCluster, not the cluster of --scheduler")
+    try:
+        import distributed
+    except ImportError:
+        raise UsageError("--executor dask needs dask.distributed: pip install 'commnav-swarm[dask]'") from None
+    import logging
+
+    if scheduler is None:
+        cluster = distributed.LocalCluster(
+            n_workers=max(1, jobs or os.cpu_count() or 1),
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=logging.CRITICAL,  # the cluster's chatter is not the user's business; results carry errors
+        )
+        client = distributed.Client(cluster)
+    else:
+        cluster = None
+        try:
+            client = distributed.Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+        except (OSError, TimeoutError) as exc:
+            why = "" if "timed out" in str(exc).lower() else f" ({exc})"  # the timeout is already said
+            raise UsageError(
+                f"--scheduler {scheduler}: no Dask scheduler answered within {CONNECT_TIMEOUT_S:g} s{why}"
+            ) from None
+    try:
+        if scheduler is not None and not client.nthreads():
+            try:
+                client.wait_for_workers(1, timeout=WORKER_WAIT_S)
+            except (OSError, TimeoutError):
+                raise UsageError(
+                    f"--scheduler {scheduler}: no worker joined within {WORKER_WAIT_S:g} s "
+                    f"(start one: dask worker {scheduler} --nthreads 1)"
+                ) from None
+        yield DaskExecutor(client)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
