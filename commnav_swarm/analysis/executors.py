@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import math
 import os
+import signal
+import socket
 import time
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
@@ -168,6 +170,13 @@ class DaskExecutor:
                 self.client.cancel([f for f, _ in in_flight.values()])
 
 
+def dask_setup(worker: Any) -> None:
+    """Preload of the LocalCluster's worker processes: ignore SIGINT. A Ctrl-C in a terminal reaches the whole
+    process group; the sweep handles it (keeps what finished, cancels the rest, closes the cluster), and workers
+    that reacted too would only print tracebacks while being shut down."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def check_scheduler(address: str) -> str:
     """``tcp://HOST:PORT`` (or ``tls://…``) as given, or a UsageError naming the option and the expected form."""
     parts = urlsplit(address)
@@ -178,6 +187,19 @@ def check_scheduler(address: str) -> str:
     if parts.scheme not in SCHEDULER_SCHEMES or not parts.hostname or port is None or parts.path not in ("", "/"):
         raise UsageError(f"--scheduler {address!r}: expected a Dask scheduler address like tcp://HOST:8786")
     return address
+
+
+def unreachable(address: str) -> str | None:
+    """Why nothing accepts a TCP connection at a checked scheduler address (e.g. "Connection refused"), or None.
+
+    Asked before the Dask client connects because the client retries a refused port until its timeout: a typo in
+    the port should be an answer at once, not in 10 s."""
+    parts = urlsplit(address)
+    try:
+        with socket.create_connection((parts.hostname, parts.port), timeout=CONNECT_TIMEOUT_S):
+            return None
+    except OSError as exc:
+        return exc.strerror or type(exc).__name__
 
 
 @contextmanager
@@ -212,10 +234,14 @@ def open_executor(name: str = "local", scheduler: str | None = None, jobs: int |
             processes=True,
             dashboard_address=None,
             silence_logs=logging.CRITICAL,  # the cluster's chatter is not the user's business; results carry errors
+            preload=[__name__],  # dask_setup below
         )
         client = distributed.Client(cluster)
     else:
         cluster = None
+        refused = unreachable(scheduler)
+        if refused:
+            raise UsageError(f"--scheduler {scheduler}: cannot connect ({refused})")
         try:
             client = distributed.Client(scheduler, timeout=CONNECT_TIMEOUT_S)
         except (OSError, TimeoutError) as exc:
