@@ -20,11 +20,12 @@ COPY commnav_swarm ./commnav_swarm
 COPY cli ./cli
 COPY docker/wheels ./wheels
 # Installed as the README installs it (pip, from the project directory or its wheel); not editable inside an image.
+# With the [dask] extra, so the image also runs a sweep's Dask scheduler and workers (docker/dask/compose.yaml).
 RUN python3 -m venv /opt/venv \
  && if ls wheels/*.whl >/dev/null 2>&1; then \
-      /opt/venv/bin/pip install --no-index --find-links wheels commnav-swarm; \
+      /opt/venv/bin/pip install --no-index --find-links wheels 'commnav-swarm[dask]'; \
     else \
-      /opt/venv/bin/pip install .; \
+      /opt/venv/bin/pip install '.[dask]'; \
     fi \
  && /opt/venv/bin/commnav --help >/dev/null
 

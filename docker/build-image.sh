@@ -66,7 +66,7 @@ if ((offline)); then
   fi
   # A fixed timestamp makes the project's wheel the same bytes for the same sources, so a rebuild hits the cache.
   SOURCE_DATE_EPOCH=${SOURCE_DATE_EPOCH:-$(git -C "$root" log -1 --format=%ct 2>/dev/null || echo 315532800)} \
-    "$python" -m pip wheel --quiet --disable-pip-version-check --wheel-dir "$ctx/docker/wheels" "$ctx"
+    "$python" -m pip wheel --quiet --disable-pip-version-check --wheel-dir "$ctx/docker/wheels" "$ctx[dask]"
   build_args+=(--network none --build-arg "BASE_IMAGE=$base")
 elif [[ -n ${BASE_IMAGE:-} ]]; then
   build_args+=(--build-arg "BASE_IMAGE=$BASE_IMAGE")
