@@ -9,9 +9,11 @@ from typing import Annotated, Any
 
 import typer
 from commnav_cli.channel_cmd import channel_app
+from commnav_cli.options_cli import options_command, shared_option
 
 from commnav_swarm import __version__
-from commnav_swarm.errors import CommnavError
+from commnav_swarm.errors import CommnavError, DataError, RunFailed, RunInterrupted
+from commnav_swarm.options import NodeOptions, UpOptions
 from commnav_swarm.paths import input_file, output_dir, output_file
 from commnav_swarm.scenario import ScenarioError
 
@@ -24,14 +26,13 @@ app = typer.Typer(
     rich_markup_mode=None,  # help texts are plain: "[foxglove]" is an extra's name, not markup
 )
 
-ScenarioOpt = Annotated[str, typer.Option("--scenario", "-s", help="Preset (fig3, fig4, fig7, fig8) or TOML path.")]
-ModeOpt = Annotated[str | None, typer.Option("--mode", help="centralized or decentralized (overrides the scenario).")]
-StepsOpt = Annotated[int | None, typer.Option("--steps", help="Number of steps (overrides the scenario).")]
-SeedOpt = Annotated[int | None, typer.Option("--seed", help="Random seed (overrides the scenario).")]
-SetOpt = Annotated[
-    list[str] | None,
-    typer.Option("--set", help="Override any field: dotted.path=value (repeatable), e.g. channel.rician_k=2."),
-]
+# Options `sim` and `sweep` share with `up`: one definition each, in commnav_swarm.options.
+ScenarioOpt = shared_option(UpOptions, "scenario")
+ModeOpt = shared_option(UpOptions, "mode")
+StepsOpt = shared_option(UpOptions, "steps")
+SeedOpt = shared_option(UpOptions, "seed")
+SetOpt = shared_option(UpOptions, "overrides")
+SwarmOpt = shared_option(UpOptions, "swarm")
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print exactly one JSON object (the run summary).")]
 
 
@@ -71,110 +72,41 @@ def sim(
     json_out: JsonOpt = False,
 ) -> None:
     """Run a scenario in one process (deterministic) and print its summary."""
-    from commnav_swarm import sim as simulator
-    from commnav_swarm.history import summary
-    from commnav_swarm.runs import prepare
+    from commnav_swarm.api import simulate
 
-    scn, env = prepare(scenario, set_ or [], mode=mode, steps=steps, seed=seed, robots=robots)
-    if record is not None:
-        output_file(record, "--record")
-    result = summary(simulator.run(scn, env, record=record))
+    run = simulate(scenario, seed=seed, steps=steps, robots=robots, overrides=set_, mode=mode, record=record)
     if json_out:
-        typer.echo(json.dumps(result))
+        typer.echo(json.dumps(run.summary))
     else:
-        print_summary(result)
-
-
-ClockOpt = Annotated[str, typer.Option("--clock", help="lockstep (deterministic) or realtime (wall clock).")]
-RateOpt = Annotated[float | None, typer.Option("--rate", help="Real-time clock rate in Hz (default 1/dt_s).")]
-ConnectOpt = Annotated[
-    str | None, typer.Option("--connect", help="Zenoh router endpoint to use, e.g. tcp/10.0.0.1:7447.")
-]
-ZenohConfigOpt = Annotated[
-    Path | None, typer.Option("--zenoh-config", help="Zenoh JSON5 config file (TLS, access control, ...).")
-]
-SwarmOpt = Annotated[str, typer.Option("--swarm", help="Swarm name: keys live under commnav/<swarm>/.")]
-PhaseTimeoutOpt = Annotated[
-    float, typer.Option("--phase-timeout", help="Lockstep: longest wait for a phase before going on [s].")
-]
+        print_summary(run.summary)
 
 
 @app.command()
-def up(
-    scenario: ScenarioOpt = "fig3",
-    mode: ModeOpt = None,
-    robots: Annotated[int | None, typer.Option("--robots", help="Number of robots (one process each).")] = None,
-    steps: StepsOpt = None,
-    seed: SeedOpt = None,
-    set_: SetOpt = None,
-    clock: ClockOpt = "lockstep",
-    rate: RateOpt = None,
-    record: Annotated[Path | None, typer.Option("--record", help="MCAP output (default runs/<name>-….mcap).")] = None,
-    listen: Annotated[
-        str | None, typer.Option("--listen", help="Endpoint for the local router, e.g. tcp/0.0.0.0:7447.")
-    ] = None,
-    connect: ConnectOpt = None,
-    zenoh_config: ZenohConfigOpt = None,
-    swarm: SwarmOpt = "default",
-    phase_timeout: PhaseTimeoutOpt = 10.0,
-    secure: Annotated[
-        bool, typer.Option("--secure", help="Mutual TLS on every link, per-node access control at the router.")
-    ] = False,
-    certs: Annotated[
-        Path | None, typer.Option("--certs", help="--secure: certificates from make-certs.sh (default: new dev CA).")
-    ] = None,
-    foxglove: Annotated[
-        str | None,
-        typer.Option(
-            "--foxglove",
-            metavar="[HOST:]PORT",
-            help="Serve a live Foxglove view (WebSocket) of the run, e.g. 8765; needs the [foxglove] extra.",
-        ),
-    ] = None,
-    json_out: JsonOpt = False,
-) -> None:
+@options_command(UpOptions, "up")
+def up(opts: UpOptions, json_out: JsonOpt = False) -> None:
     """Run the swarm as separate processes over Zenoh, record it to MCAP, print the summary."""
-    import signal as signals
+    from commnav_swarm.api import run_swarm
+    from commnav_swarm.supervisor import logs_folder
 
-    from commnav_swarm.live_view import LiveViewUnavailable
-    from commnav_swarm.supervisor import Supervisor, UpOptions
-
-    opts = UpOptions(
-        scenario=scenario,
-        overrides=tuple(set_ or ()),
-        mode=mode,
-        robots=robots,
-        steps=steps,
-        seed=seed,
-        clock=clock,
-        rate_hz=rate,
-        record=record,
-        listen=listen,
-        connect=connect,
-        zenoh_config=zenoh_config,
-        swarm=swarm,
-        phase_timeout_s=phase_timeout,
-        secure=secure,
-        certs=certs,
-        foxglove=foxglove,
-    )
     try:
-        sup = Supervisor(opts, on_progress=_PROGRESS, on_notice=lambda text: typer.echo(text, err=True))
-    except (ValueError, LiveViewUnavailable) as exc:  # UsageError (ScenarioError, paths, endpoints) is a ValueError
-        fail(str(exc))
-    for signum in (signals.SIGINT, signals.SIGTERM):
-        signals.signal(signum, lambda *_: sup.stop.set())
-    outcome = sup.run()
-    _PROGRESS.close()
-    for failure in outcome.failures:
+        run = run_swarm(opts, on_progress=_PROGRESS, on_notice=lambda text: typer.echo(text, err=True))
+        code = 3 if run.failures or run.summary["lost_robots"] else 0
+        failures, record = list(run.failures), run.source
+    except (RunFailed, RunInterrupted) as exc:
+        run, code, failures, record = exc.run, exc.exit_code, exc.failures, exc.record
+        if isinstance(exc, RunInterrupted):
+            failures = [*failures, "interrupted"]
+    finally:
+        _PROGRESS.close()
+    for failure in failures:
         typer.echo(f"commnav: {failure}", err=True)
-    if outcome.summary is not None:
+    if run is not None:
         if json_out:
-            typer.echo(json.dumps(outcome.summary))
+            typer.echo(json.dumps({**run.summary, "mcap": str(run.source)}))
         else:
-            print_summary(outcome.summary)
-    typer.echo(f"MCAP: {outcome.record}  (node logs: {outcome.logs})", err=json_out)
-    raise typer.Exit(outcome.exit_code)
+            print_summary(run.summary)
+    typer.echo(f"MCAP: {record}  (node logs: {logs_folder(record)})", err=json_out)
+    raise typer.Exit(code)
 
 
 class _Progress:
@@ -212,38 +144,14 @@ class _Progress:
 _PROGRESS = _Progress()
 
 
-def _env(name: str, help_text: str, *flags: str, **kw: Any) -> Any:
-    """A `commnav node` option that can also come from the environment variable COMMNAV_<NAME> (compose)."""
-    return typer.Option(*flags, envvar=f"COMMNAV_{name}", help=help_text, **kw)
-
-
 @app.command()
+@options_command(NodeOptions, "node")
 def node(
+    opts: NodeOptions,
     role: Annotated[str, typer.Argument(help="world, channel, base, robot or recorder", envvar="COMMNAV_ROLE")],
-    robot_id: Annotated[int | None, _env("ID", "Robot id (default: claim a free one).", "--id")] = None,
-    scenario: Annotated[str, _env("SCENARIO", "Preset or TOML/JSON path.", "--scenario", "-s")] = "fig3",
-    set_: Annotated[list[str] | None, _env("SET", "Override a field: dotted.path=value (repeatable).", "--set")] = None,
-    robots: Annotated[int | None, _env("ROBOTS", "Number of robots (every node must agree).", "--robots")] = None,
-    connect: Annotated[str | None, _env("CONNECT", "Zenoh router endpoint, e.g. tcp/router:7447.", "--connect")] = None,
-    zenoh_config: Annotated[Path | None, _env("ZENOH_CONFIG", "Zenoh JSON5 config (TLS …).", "--zenoh-config")] = None,
-    swarm: Annotated[str, _env("SWARM", "Swarm name (keys under commnav/<swarm>/).", "--swarm")] = "default",
-    clock: Annotated[str, _env("CLOCK", "lockstep or realtime.", "--clock")] = "lockstep",
-    rate: Annotated[float | None, _env("RATE", "Real-time clock rate [Hz].", "--rate")] = None,
-    phase_timeout: Annotated[
-        float, _env("PHASE_TIMEOUT", "Lockstep: longest wait for a phase [s].", "--phase-timeout")
-    ] = 10.0,
-    join_timeout: Annotated[float, _env("JOIN_TIMEOUT", "World: wait for the swarm [s].", "--join-timeout")] = 60.0,
-    require: Annotated[list[str] | None, _env("REQUIRE", "World: also wait for this node.", "--require")] = None,
-    record: Annotated[Path | None, _env("RECORD", "Recorder: the MCAP file to write.", "--record")] = None,
-    disc_cache: Annotated[
-        Path | None,
-        typer.Option("--disc-cache", help="A safe disc saved for this scenario (commnav up passes it).", hidden=True),
-    ] = None,
 ) -> None:
     """Run one role of the swarm in the foreground (what `up`, docker compose and remote hosts run)."""
-    from commnav_swarm.bus.zenoh_bus import ZenohOptions
     from commnav_swarm.nodes import base_node, channel_node, recorder_node, robot_node, world_node
-    from commnav_swarm.nodes.common import NodeOptions
     from commnav_swarm.nodes.runtime import Stopped
 
     roles = {
@@ -255,25 +163,11 @@ def node(
     if role not in (*roles, "robot"):
         fail(f"unknown role {role!r}: expected world, channel, base, robot or recorder")
     if role == "recorder":
-        if record is None:
+        if opts.record is None:
             fail("the recorder needs --record PATH.mcap")
-        output_file(record, "--record")
-    opts = NodeOptions(
-        scenario=scenario,
-        overrides=tuple(set_ or ()),
-        swarm=swarm,
-        zenoh=ZenohOptions(connect=(connect,) if connect else (), config_file=zenoh_config),
-        clock=clock,
-        rate_hz=rate,
-        phase_timeout_s=phase_timeout,
-        join_timeout_s=join_timeout,
-        require=tuple(require or ()),
-        record=record,
-        disc_cache=disc_cache,
-        robots=robots,
-    )
+        output_file(opts.record, "--record")
     try:
-        code = robot_node.main(opts, robot_id) if role == "robot" else roles[role](opts)
+        code = robot_node.main(opts, opts.robot_id) if role == "robot" else roles[role](opts)
     except Stopped:  # asked to stop before the node was up (e.g. while waiting for the router)
         code = 130
     except ScenarioError as exc:
@@ -308,14 +202,15 @@ def report(
     out: Annotated[Path, typer.Option("--out", help="Directory for the figures and summary.json.")] = Path("report"),
 ) -> None:
     """Figures (trajectories, SNR maps, connectivity, tracking) and summary.json of one recorded run."""
-    from commnav_swarm.analysis.report import FIGURES, write_report
+    from commnav_swarm.analysis.report import FIGURES
+    from commnav_swarm.api import load
 
-    input_file(run)
-    output_dir(out, "--out")
+    output_dir(out, "--out")  # before any work
     try:
-        write_report(run, out)
-    except Exception as exc:
-        fail(f"{run}: cannot report on this file ({type(exc).__name__}: {exc})", code=1)
+        recorded = load(run)
+    except DataError as exc:
+        fail(f"cannot report: {exc}", code=1)
+    recorded.report(out)
     typer.echo(f"wrote {', '.join(FIGURES)} and summary.json to {out}")
 
 
@@ -359,49 +254,54 @@ def sweep(
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from commnav_swarm.analysis.executors import open_executor
-    from commnav_swarm.analysis.sweep import TRANSPORTS, SweepSpec, parse_vary, run_sweep
+    from commnav_swarm.api import describe_failure, run_sweep
 
-    if transport not in TRANSPORTS:
-        fail(f"--transport must be one of {', '.join(TRANSPORTS)}, not {transport!r}")
-    if runs < 1:
-        fail("--runs must be at least 1")
-    spec = SweepSpec(scenario, parse_vary(vary or []), runs, seed, steps, tuple(set_ or ()), transport)
-    spec.check()  # every --vary and --set value against the scenario, before any run starts
-    output_dir(out, "--out")
-    console = Console(stderr=True)
-    with (
-        open_executor(executor, scheduler, jobs) as runner,
-        Progress(
-            TextColumn("[bold]sweep"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TextColumn("ETA"),
-            TimeRemainingColumn(),
-            TextColumn("{task.fields[last]}"),
-            console=console,
-        ) as bar,
-    ):
-        task = bar.add_task("sweep", total=None, last="")
+    bars: list[Progress] = []  # started with the first figures: a usage error found before them prints alone
 
-        def progress(done: int, total: int, point) -> None:
-            bar.update(task, completed=done, total=total, last=point.label if point else "")
+    def progress(done: int, total: int, point) -> None:
+        if not bars:
+            bars.append(
+                Progress(
+                    TextColumn("[bold]sweep"),
+                    BarColumn(),
+                    MofNCompleteColumn(),
+                    TextColumn("ETA"),
+                    TimeRemainingColumn(),
+                    TextColumn("{task.fields[last]}"),
+                    console=Console(stderr=True),
+                )
+            )
+            bars[0].start()
+            bars[0].add_task("sweep", total=None, last="")
+        bars[0].update(bars[0].task_ids[0], completed=done, total=total, last=point.label if point else "")
 
-        try:
-            outcome = run_sweep(spec, out, on_progress=progress, executor=runner)
-        except KeyboardInterrupt:
-            saved = len(list((out / "runs").glob("*.json")))
-            typer.echo(f"commnav: interrupted; {saved} finished runs are saved in {out}: run again to resume", err=True)
-            raise typer.Exit(130) from None
-    for failure in outcome.failures:
-        typer.echo(
-            f"commnav: run failed ({', '.join(f'{k}={v}' for k, v in failure.items() if k != 'error')}): "
-            f"{failure['error']}",
-            err=True,
+    try:
+        outcome = run_sweep(
+            scenario,
+            vary=vary or [],
+            runs=runs,
+            seed=seed,
+            executor=executor,
+            scheduler=scheduler,
+            out=out,
+            steps=steps,
+            overrides=set_,
+            transport=transport,
+            jobs=jobs,
+            on_progress=progress,
         )
+    except KeyboardInterrupt:
+        saved = len(list((out / "runs").glob("*.json")))
+        typer.echo(f"commnav: interrupted; {saved} finished runs are saved in {out}: run again to resume", err=True)
+        raise typer.Exit(130) from None
+    finally:
+        for bar in bars:
+            bar.stop()
+    for failure in outcome.failures:
+        typer.echo(f"commnav: {describe_failure(failure)}", err=True)
     typer.echo(
         f"{outcome.computed} runs computed, {outcome.reused} reused, {len(outcome.failures)} failed; "
-        f"wrote {out / 'results.csv'}" + (f" and {out / 'sweep.png'}" if spec.vary else "")
+        f"wrote {out / 'results.csv'}" + (f" and {out / 'sweep.png'}" if vary else "")
     )
     raise typer.Exit(3 if outcome.failures else 0)
 

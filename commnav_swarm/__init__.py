@@ -1,12 +1,35 @@
 """commnav-swarm: communication-aware navigation functions for cooperative target tracking.
 
+The Python API (:mod:`commnav_swarm.api`, documented in the README's "Python API"):
+
+* :func:`simulate` — run a scenario in this process → :class:`Run`;
+* :func:`swarm` — the same run as separate processes over Zenoh (what ``commnav up`` does) → :class:`Run`;
+* :func:`sweep` — a Monte Carlo sweep → the table of results.csv;
+* :func:`load` — a recording (MCAP) read back → :class:`Run`.
+
 The paper's models live in :mod:`commnav_swarm.model` (pure), the roles' step functions in
-:mod:`commnav_swarm.roles`, the in-process simulator in :mod:`commnav_swarm.sim`.
+:mod:`commnav_swarm.roles`, the in-process simulator in :mod:`commnav_swarm.sim`. The API is imported on first use,
+so ``import commnav_swarm`` stays light for the command line and the node processes.
 """
 
+from importlib import import_module
 from importlib.metadata import PackageNotFoundError, version
+from typing import Any
 
 try:
     __version__ = version("commnav-swarm")
 except PackageNotFoundError:  # running from a source tree that was not installed
     __version__ = "0.0.0+unknown"
+
+_EXPORTS = {"simulate": "api", "swarm": "api", "sweep": "api", "load": "api", "Run": "run"}
+__all__ = ["Run", "__version__", "load", "simulate", "swarm", "sweep"]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        return getattr(import_module(f"commnav_swarm.{_EXPORTS[name]}"), name)
+    raise AttributeError(f"module 'commnav_swarm' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_EXPORTS})

@@ -6,7 +6,10 @@ the same everywhere and every error is a :class:`~commnav_swarm.scenario.Scenari
 
 from __future__ import annotations
 
+import json
 import math
+import numbers
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -27,15 +30,61 @@ def resolve(
     robots: int | None = None,
 ) -> Scenario:
     """Load the scenario and apply every option; raises ScenarioError naming what is wrong."""
-    extra = [
-        f"{k}={v!r}" if isinstance(v, str) else f"{k}={v}"
-        for k, v in (("mode", mode), ("steps", steps), ("seed", seed))
-        if v is not None
-    ]
+    extra = [override_item(k, v) for k, v in (("mode", mode), ("steps", steps), ("seed", seed)) if v is not None]
     s = scenario_mod.load(source, [*overrides, *extra])
     if robots is not None and robots != len(s.robots):
         s = with_robot_count(s, robots)
     return s
+
+
+def setting_text(value: Any) -> str:
+    """A Python value as the text of a ``--set``/``--vary`` value, which the scenario loader reads as TOML (else as
+    a plain string): ``2`` → ``2``, ``0.5`` → ``0.5``, ``True`` → ``true``, ``"static"`` → ``static``, ``[1, 2]`` →
+    ``[1, 2]``, ``{"x": 1}`` → ``{ "x" = 1 }``. A string that TOML would read as something else (``"2"``, a date) is
+    quoted, so it stays a string."""
+    if isinstance(value, str):
+        return value if read_value(value) == value else json.dumps(value)  # else a TOML string
+    return _toml_literal(value)
+
+
+def read_value(text: str) -> Any:
+    """The value the scenario loader reads from the text of a ``--set``/``--vary`` value (TOML, else the stripped
+    text): the inverse of :func:`setting_text`."""
+    holder: dict[str, Any] = {}
+    scenario_mod._apply_override(holder, f"value={text}")  # the loader's own reading, not a second copy of it
+    return holder["value"]
+
+
+def _toml_literal(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, numbers.Integral):
+        return str(int(value))
+    if isinstance(value, numbers.Real):
+        return repr(float(value))  # shortest exact text; inf and nan read back as TOML's inf and nan
+    if isinstance(value, str):
+        return json.dumps(value)  # a TOML basic string
+    if isinstance(value, Mapping):
+        return "{ " + ", ".join(f"{json.dumps(str(k))} = {_toml_literal(v)}" for k, v in value.items()) + " }"
+    if isinstance(value, Iterable):
+        return "[" + ", ".join(_toml_literal(v) for v in value) + "]"
+    raise ScenarioError(f"a setting must be a number, a boolean, a string, a list or a table, not {value!r}")
+
+
+def override_item(path: str, value: Any) -> str:
+    """One ``--set`` item, ``dotted.path=value``, with the value in its text form (:func:`setting_text`)."""
+    return f"{path}={setting_text(value)}"
+
+
+def override_items(overrides: Mapping[str, Any] | Iterable[str] | None) -> list[str]:
+    """``--set`` items from a mapping of dotted paths to values (``{"channel.rician_k": 2}``), or items as given."""
+    if overrides is None:
+        return []
+    if isinstance(overrides, Mapping):
+        return [override_item(path, value) for path, value in overrides.items()]
+    if isinstance(overrides, str):
+        raise ScenarioError(f"overrides: expected a mapping of dotted paths to values, not the string {overrides!r}")
+    return list(overrides)
 
 
 def with_robot_count(s: Scenario, n: int) -> Scenario:

@@ -2,7 +2,8 @@
 
 It starts a Zenoh router in its own process (a Python session in router mode) unless told to ``--connect`` to an
 existing one, spawns world, channel, base, the robots and the recorder as child processes (``commnav node …``, each
-in its own session so that a terminal's Ctrl-C reaches only the supervisor), shows progress, and at the end computes
+in its own session so that a terminal's Ctrl-C reaches only the supervisor; the command line is derived from the
+child's :class:`~commnav_swarm.options.NodeOptions`), shows progress, and at the end computes
 the run's summary from the MCAP file the recorder wrote — i.e. from what the nodes actually did. Children are spawned
 before any Zenoh session is opened here; clients wait for the router, so start order does not matter.
 
@@ -29,54 +30,25 @@ from typing import Any
 import zenoh
 
 from commnav_swarm import scenario as scenario_mod
-from commnav_swarm.bus.endpoints import check_listen, check_reachable, parse_endpoint
+from commnav_swarm.bus.endpoints import check_listen, check_reachable
 from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions
+from commnav_swarm.control.registry import ControllerError
 from commnav_swarm.environment import Environment, save_disc
 from commnav_swarm.errors import UsageError
 from commnav_swarm.health import Heartbeat
+from commnav_swarm.history import History, summary
 from commnav_swarm.keys import BASE, CHANNEL, RECORDER, WORLD, Keys, robot_node
 from commnav_swarm.live_view import LiveView, LiveViewUnavailable, require_sdk
 from commnav_swarm.messages import ROBOT_LOST, Estimate, NodeEvent, RejectedMessage, Tick, decode
 from commnav_swarm.metrics import step_sweet_spot_errors_m
-from commnav_swarm.options import check_run_options
+from commnav_swarm.options import NodeOptions, UpOptions, node_argv
 from commnav_swarm.paths import output_file
 from commnav_swarm.runs import resolve
 from commnav_swarm.security import identity, make_certs, write_profile
 
 CORE_ROLES = (WORLD, CHANNEL, BASE, RECORDER)
+CONTROLLER_FAILED = ControllerError.exit_code
 STOP_GRACE_S = 4.0
-
-
-@dataclass
-class UpOptions:
-    """Everything ``commnav up`` takes."""
-
-    scenario: str = "fig3"
-    overrides: tuple[str, ...] = ()
-    mode: str | None = None
-    robots: int | None = None
-    steps: int | None = None
-    seed: int | None = None
-    clock: str = "lockstep"
-    rate_hz: float | None = None
-    record: Path | None = None
-    listen: str | None = None
-    connect: str | None = None
-    zenoh_config: Path | None = None
-    swarm: str = "default"
-    phase_timeout_s: float = 10.0
-    secure: bool = False  # mutual TLS on every link and per-node access control at the router
-    certs: Path | None = None  # the PKI for --secure (default: a development CA made for this run)
-    foxglove: str | None = None  # "[HOST:]PORT": serve a live Foxglove view of the run (commnav_swarm.live_view)
-
-    def __post_init__(self) -> None:
-        check_run_options(self.clock, self.rate_hz, self.phase_timeout_s)
-        if self.listen and self.connect:
-            raise UsageError("--listen starts a local router and --connect uses an existing one: give one of them")
-        if self.listen:
-            parse_endpoint(self.listen, "--listen")
-        if self.connect:
-            parse_endpoint(self.connect, "--connect")
 
 
 @dataclass
@@ -97,6 +69,12 @@ class Outcome:
     record: Path
     failures: list[str]
     logs: Path
+    history: History | None = None  # what the summary was computed from (the recording read back)
+
+
+def logs_folder(record: Path) -> Path:
+    """Where a run's node logs (and its scenario, safe disc and run PKI) go: beside its recording."""
+    return record.with_suffix(".logs")
 
 
 def free_tcp_port(host: str = "127.0.0.1") -> int:
@@ -134,9 +112,9 @@ def parse_live_address(spec: str) -> tuple[str, int]:
     try:
         number = int(port)
     except ValueError:
-        raise ValueError(f"--foxglove must be PORT or HOST:PORT, not {spec!r}") from None
+        raise UsageError(f"--foxglove must be PORT or HOST:PORT, not {spec!r}") from None
     if not 0 <= number <= 65535:
-        raise ValueError(f"--foxglove port must be 0..65535, not {number}")
+        raise UsageError(f"--foxglove port must be 0..65535, not {number}")
     return host or "127.0.0.1", number
 
 
@@ -167,7 +145,7 @@ class Supervisor:
             check_listen(opts.listen)
         if opts.connect:
             check_reachable(opts.connect)
-        self.logs = self.record.with_suffix(".logs")
+        self.logs = logs_folder(self.record)
         self.keys = Keys(opts.swarm)
         self.children: list[Child] = []
         self.stop = threading.Event()
@@ -180,39 +158,37 @@ class Supervisor:
 
     # --- processes ---------------------------------------------------------------------------------------------
 
-    def node_command(self, role: str, name: str, endpoint: str, extra: list[str]) -> list[str]:
-        o = self.opts
-        cmd = [
+    def node_command(self, role: str, name: str, endpoint: str, **changes: Any) -> list[str]:
+        """The command line of one child: ``commnav node <role>`` with the options of :meth:`child_options`."""
+        return [
             sys.executable,
             "-m",
             "commnav_cli.app",
-            "node",
-            role,
-            "--scenario",
-            str(self.scenario_file),
-            "--disc-cache",
-            str(self.disc_file),
-            "--swarm",
-            o.swarm,
-            "--connect",
-            endpoint,
-            "--clock",
-            o.clock,
-            "--phase-timeout",
-            str(o.phase_timeout_s),
+            *node_argv(role, self.child_options(name, endpoint, **changes)),
         ]
-        if o.rate_hz is not None:
-            cmd += ["--rate", str(o.rate_hz)]
-        config = self.node_configs.get(identity(name)) if o.secure else o.zenoh_config
-        if config:
-            cmd += ["--zenoh-config", str(config)]
-        return cmd + extra
 
-    def spawn(self, role: str, name: str, endpoint: str, extra: list[str]) -> None:
+    def child_options(self, name: str, endpoint: str, **changes: Any) -> NodeOptions:
+        """What a child gets: every shared option of this run, except that the scenario is the file this run
+        resolved (mode, steps, seed, robots and every --set already applied), with the safe disc computed here, the
+        router's client endpoint, and under --secure the child's own TLS configuration; then ``changes``."""
+        o = self.opts
+        config = self.node_configs.get(identity(name)) if o.secure else o.zenoh_config
+        resolved = {
+            "scenario": str(self.scenario_file),
+            "overrides": (),
+            "robots": None,
+            "connect": endpoint,
+            "zenoh_config": config,
+            "record": None,
+            "disc_cache": self.disc_file,
+        }
+        return NodeOptions.for_child(o, **{**resolved, **changes})
+
+    def spawn(self, role: str, name: str, endpoint: str, **changes: Any) -> None:
         log_path = self.logs / f"{role}{'' if name == role else '-' + name}.log"
         with open(log_path, "wb") as log:
             process = subprocess.Popen(
-                self.node_command(role, name, endpoint, extra),
+                self.node_command(role, name, endpoint, **changes),
                 stdout=log,
                 stderr=subprocess.STDOUT,
                 stdin=subprocess.DEVNULL,
@@ -222,12 +198,12 @@ class Supervisor:
         self.children.append(Child(role, name, process, log_path))
 
     def spawn_all(self, endpoint: str) -> None:
-        self.spawn(RECORDER, RECORDER, endpoint, ["--record", str(self.record)])
-        self.spawn(CHANNEL, CHANNEL, endpoint, [])
-        self.spawn(BASE, BASE, endpoint, [])
+        self.spawn(RECORDER, RECORDER, endpoint, record=self.record)
+        self.spawn(CHANNEL, CHANNEL, endpoint)
+        self.spawn(BASE, BASE, endpoint)
         for j in range(len(self.scn.robots)):
-            self.spawn("robot", robot_node(j), endpoint, ["--id", str(j)])
-        self.spawn(WORLD, WORLD, endpoint, ["--require", RECORDER])
+            self.spawn("robot", robot_node(j), endpoint, robot_id=j)
+        self.spawn(WORLD, WORLD, endpoint, require=(RECORDER,))
 
     def terminate_all(self) -> None:
         """SIGTERM every live child, wait up to STOP_GRACE_S, then SIGKILL what is left."""
@@ -361,8 +337,8 @@ class Supervisor:
                 self.failures.append(f"{why}{': ' + tail if tail else ''}")
                 if c.role == RECORDER and not self.record_is_finished():
                     self.failures.append(self.rescue_hint())
-                if c.role in CORE_ROLES:
-                    return False
+                if c.role in CORE_ROLES or c.returncode == CONTROLLER_FAILED:
+                    return False  # a failing controller stops the run, even in a robot (its message is above)
             if recorder.returncode == 0:
                 # The recorder finishes once the world announced the end and the nodes stopped; the world's own
                 # exit may trail it by a moment.
@@ -382,12 +358,12 @@ class Supervisor:
                 self.on_progress(progress.figures())
 
     def conclude(self, interrupted: bool) -> Outcome:
-        from commnav_swarm.history import summary
         from commnav_swarm.recording.mcap_log import read_history
 
-        result = None
+        result = history = None
         try:
-            result = summary(read_history(self.record, self.env))
+            history = read_history(self.record, self.env)
+            result = summary(history)
             result["mcap"] = str(self.record)
         except Exception as exc:
             self.failures.append(f"could not read {self.record}: {exc}")
@@ -401,7 +377,7 @@ class Supervisor:
             code = 1
         else:
             code = 3 if lost or result.get("lost_robots") else 0
-        return Outcome(code, result, self.record, self.failures, self.logs)
+        return Outcome(code, result, self.record, self.failures, self.logs, history)
 
 
 class Progress:

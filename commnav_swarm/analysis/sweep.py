@@ -15,7 +15,6 @@ from __future__ import annotations
 import csv
 import hashlib
 import json
-import subprocess
 import tempfile
 from collections.abc import Callable
 from contextlib import closing
@@ -145,17 +144,13 @@ def point_overrides(point: Point) -> list[str]:
 
 
 def run_point(point: Point) -> dict[str, Any]:
-    """Run one point (in this process, or through the whole Zenoh process stack) and return its summary."""
+    """Run one point (in this process, or as a swarm of processes over Zenoh) and return its summary."""
     overrides = point_overrides(point)
     if point.transport == "zenoh":
-        with tempfile.TemporaryDirectory() as tmp:
-            cmd = ["commnav", "up", "--scenario", point.scenario, "--record", str(Path(tmp) / "run.mcap"), "--json"]
-            for o in overrides:
-                cmd += ["--set", o]
-            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=3600)
-            if proc.returncode not in (0, 3) or not proc.stdout.strip():
-                raise RuntimeError(f"commnav up exited {proc.returncode}: {proc.stderr.strip()[-500:]}")
-            return json.loads(proc.stdout)
+        from commnav_swarm.api import swarm
+
+        with tempfile.TemporaryDirectory() as tmp:  # a run that failed raises RunFailed, kept as this point's error
+            return swarm(point.scenario, overrides=overrides, record=Path(tmp) / "run.mcap").summary
     from commnav_swarm import sim
     from commnav_swarm.history import summary
     from commnav_swarm.runs import prepare

@@ -1,22 +1,17 @@
-"""What every node shares: its options, and the loop that feeds it messages, ticks and deadlines."""
+"""What every node shares: its options (:class:`~commnav_swarm.options.NodeOptions`), and the loop that feeds it
+messages, ticks and deadlines."""
 
 from __future__ import annotations
 
 import json
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from pathlib import Path
 
-from commnav_swarm.bus.zenoh_bus import ZenohOptions
-from commnav_swarm.environment import Environment
-from commnav_swarm.keys import WORLD, Keys
+from commnav_swarm.keys import WORLD
 from commnav_swarm.messages import RUN_COMPLETE, Inbox, Tick
 from commnav_swarm.nodes.inbox import InboxBuffer
 from commnav_swarm.nodes.runtime import Inbound, Liveness, NodeRuntime, Stopped
-from commnav_swarm.options import check_run_options
-from commnav_swarm.runs import prepare
-from commnav_swarm.scenario import Scenario
+from commnav_swarm.options import NodeOptions  # the options record lives with every other run option
 
 FUSE_SHARE = 0.4
 ACT_SHARE = 0.8
@@ -27,38 +22,6 @@ ACT_SHARE = 0.8
 WAIT_FACTOR = {"channel": 1.0, "base": 2.0, "robot": 3.0, "world": 4.0}
 TICK_WINDOW = 8
 """Ticks this many steps ahead are kept (a node that was paused catches up); further ones are rejected."""
-
-
-@dataclass(frozen=True)
-class NodeOptions:
-    """What ``commnav node`` and ``commnav up`` hand to a node process."""
-
-    scenario: str | Path = "fig3"
-    overrides: tuple[str, ...] = ()
-    swarm: str = "default"
-    zenoh: ZenohOptions = field(default_factory=ZenohOptions)
-    clock: str = "lockstep"
-    rate_hz: float | None = None
-    phase_timeout_s: float = 10.0
-    join_timeout_s: float = 60.0
-    require: tuple[str, ...] = ()  # extra nodes the world waits for (e.g. "recorder")
-    record: Path | None = None  # recorder output
-    disc_cache: Path | None = None  # the safe disc computed by the supervisor for this scenario
-    robots: int | None = None  # resize the scenario's robot list (every node of a swarm must agree)
-
-    def __post_init__(self) -> None:
-        check_run_options(self.clock, self.rate_hz, self.phase_timeout_s)
-
-    @property
-    def keys(self) -> Keys:
-        return Keys(self.swarm)
-
-    @property
-    def realtime(self) -> bool:
-        return self.clock == "realtime"
-
-    def prepare(self) -> tuple[Scenario, Environment]:
-        return prepare(self.scenario, list(self.overrides), robots=self.robots, disc_cache=self.disc_cache)
 
 
 class NodeLoop:
