@@ -9,13 +9,18 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
+from types import MappingProxyType
+from typing import Any
 
+import msgspec
 import numpy as np
 
 from commnav_swarm import scenario as scenario_mod
+from commnav_swarm.control.registry import Controller, boundary_of, load_controller
 from commnav_swarm.model.channel import ChannelModel, ChannelParams
 from commnav_swarm.model.filter import InfoState
 from commnav_swarm.model.navigation import NavParams, NavWorld
@@ -155,6 +160,28 @@ class Environment:
     @cached_property
     def obstacle_radii_m(self) -> np.ndarray:
         return np.array([o.radius_m for o in self.scenario.obstacles], dtype=float)
+
+    @cached_property
+    def controller(self) -> Controller:
+        """The scenario's controller, loaded once per process (:mod:`commnav_swarm.control`)."""
+        return load_controller(self.scenario.controller)
+
+    @cached_property
+    def controller_params(self) -> Mapping[str, Any]:
+        """What a controller reads as ``obs.params``: the ``[navigation]`` table overlaid with
+        ``[controller_params]``."""
+        nav = msgspec.structs.asdict(self.scenario.navigation)
+        return MappingProxyType({**nav, **self.scenario.controller_params})
+
+    @cached_property
+    def shield_world(self) -> NavWorld:
+        """What the robots' safety shield guards: every obstacle and the edge of the safe disc — or of the workspace,
+        for a controller that does not keep its robots in the safe disc (``boundary = "workspace"``)."""
+        if boundary_of(self.controller) == "workspace":
+            centre, radius = np.zeros(2), self.scenario.workspace.radius_m
+        else:
+            centre, radius = np.array(self.disc.center_m), self.disc.radius_m
+        return NavWorld(self.obstacle_centers_m, self.obstacle_radii_m, centre, radius)
 
     @cached_property
     def holds_sweet_spot_ring(self) -> bool:

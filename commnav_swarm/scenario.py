@@ -149,6 +149,10 @@ class Navigation(_Struct, kw_only=True):
 
 class Scenario(_Struct, kw_only=True):
     name: str = "custom"
+    # Who decides the robots' steps: "paper-nf" (Eq. 16–18), "nf-no-comm", "cbf-connectivity", or a user's
+    # "package.module:attr" / "path/to/file.py:attr" (see commnav_swarm.control); its [controller_params] table.
+    controller: Annotated[str, msgspec.Meta(min_length=1)] = "paper-nf"
+    controller_params: dict[str, Any] = msgspec.field(default_factory=dict)
     mode: Literal["centralized", "decentralized"] = "centralized"
     steps: Annotated[int, msgspec.Meta(ge=1, le=10_000_000)] = 300
     dt_s: PositiveFloat = 0.25
@@ -171,6 +175,7 @@ def load(source: str | Path = DEFAULT_PRESET, overrides: list[str] | tuple[str, 
     raw = _read_tree(source, seen=())
     for item in overrides:
         _apply_override(raw, item)
+    _anchor_controller(raw, Path.cwd())
     try:
         return from_builtins(raw)
     except ScenarioError as exc:
@@ -237,6 +242,7 @@ def _read_tree(source: str | Path, seen: tuple[str, ...]) -> dict[str, Any]:
         tree = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"scenario {origin}: not valid TOML: {exc}") from None
+    _anchor_controller(tree, Path(origin).parent if origin not in PRESETS else Path.cwd())
     parent = tree.pop("extends", None)
     if parent is None:
         return tree
@@ -245,6 +251,16 @@ def _read_tree(source: str | Path, seen: tuple[str, ...]) -> dict[str, Any]:
     # A preset name, or a path relative to the extending file.
     parent_source: str | Path = parent if parent in PRESETS else Path(origin).parent / parent
     return _merge(_read_tree(parent_source, (*seen, origin)), tree)
+
+
+def _anchor_controller(tree: dict[str, Any], folder: Path) -> None:
+    """A controller file named in a scenario file is found relative to that file (``--set`` ones: to the working
+    directory); every node of a run then gets the same absolute path."""
+    spec = tree.get("controller")
+    if isinstance(spec, str) and ".py:" in spec:
+        where, _, attr = spec.rpartition(":")
+        if not Path(where).is_absolute():
+            tree["controller"] = f"{(folder / where).resolve()}:{attr}"
 
 
 def _source_text(source: str | Path) -> tuple[str, str]:

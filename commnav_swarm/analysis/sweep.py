@@ -60,12 +60,13 @@ class SweepSpec:
         """Resolve the scenario of every combination of ``--vary`` values (with ``--set`` and ``--steps``; no maps
         are built, so this is cheap), so that a wrong key or value stops the sweep with one UsageError naming it
         before any run starts — never a sweep of failed runs."""
+        from commnav_swarm.control.registry import load_controller
         from commnav_swarm.runs import resolve
         from commnav_swarm.scenario import ScenarioError
 
         for point in points(replace(self, runs=1)):
             try:
-                resolve(point.scenario, point_overrides(point))
+                load_controller(resolve(point.scenario, point_overrides(point)).controller)
             except ScenarioError as exc:
                 message = str(exc)
                 for key, value in point.values:

@@ -230,6 +230,7 @@ class ChannelModel:
         self.params = params
         self.seed = seed
         self.grid = Grid.covering(params.workspace_radius_m, params.map_resolution_m)
+        self._believed_interpolator = None
         self.shadowing_db = correlated_shadowing_db(
             self.grid, params.shadowing_sigma_db, params.decorrelation_distance_m, seed
         )
@@ -395,6 +396,20 @@ class ChannelModel:
         """The believed map at the cells holding ``points_m`` (P, 2): the SNR the nodes plan with there."""
         rows, cols = self.grid.cell_index(np.atleast_2d(np.asarray(points_m, dtype=float)))
         return self.believed_map_db()[rows, cols]
+
+    def believed_snr_bilinear_db(self, points_m: np.ndarray) -> np.ndarray:
+        """The believed map interpolated bilinearly between cell centres at ``points_m`` (P, 2) (held constant
+        beyond the outer centres): a continuous map, for controllers that differentiate it."""
+        if self._believed_interpolator is None:
+            from scipy.interpolate import RegularGridInterpolator  # only for controllers that ask
+
+            axis = self.grid.axis_m
+            self._believed_interpolator = RegularGridInterpolator(
+                (axis, axis), self.believed_map_db(), method="linear", bounds_error=False, fill_value=None
+            )
+        pts = np.atleast_2d(np.asarray(points_m, dtype=float))
+        lo, hi = self.grid.axis_m[0], self.grid.axis_m[-1]
+        return self._believed_interpolator(np.clip(pts[:, ::-1], lo, hi))  # the map is indexed [y, x]
 
 
 def delivered(snr_db: np.ndarray | float, threshold_db: float) -> np.ndarray | bool:

@@ -266,7 +266,7 @@ def safe_step(
     known = np.unique(np.concatenate([np.asarray(selves, dtype=np.intp), pairs.ravel()]))
     q = np.asarray(q_m, dtype=float)
     for halvings in range(MAX_HALVINGS + 1):
-        if _passes_proximity_check(q, radii_m, u, robots, known, world):
+        if proximity_ok(q, radii_m, u, robots, known, world):
             moved = q.copy()
             moved[robots] += u
             try:
@@ -279,10 +279,11 @@ def safe_step(
     return SafeStep(np.zeros_like(u), MAX_HALVINGS + 1)
 
 
-def _passes_proximity_check(
+def proximity_ok(
     q: np.ndarray, radii: np.ndarray, u: np.ndarray, robots: np.ndarray, known: np.ndarray, world: NavWorld
 ) -> bool:
-    """Would every robot's shield leave its step unchanged against the bodies the planner knows?
+    """Would every robot's shield leave its step unchanged against the bodies the planner knows (``known``, and
+    the obstacles and edge of ``world``)?
 
     A vectorised pre-test skips the exact check where no body is near enough for the shield to bind: it can only
     shorten a step of length L towards a body closer than margin + L / share, or towards the disc edge closer than

@@ -1,5 +1,5 @@
 """The base-station role: fuse what arrived (information filter) and, centralized, compute every connected robot's
-control from the time-varying navigation function over N_b[k] (Eq. 16–17).
+control with the scenario's controller (by default the time-varying navigation function over N_b[k], Eq. 16–17).
 
 Centralized: the raw measurements that arrived are fused with R_j built from the base's own predicted estimate;
 N_b[k] is the set of robots whose measurement arrived, and only they receive a control. Decentralized: the arrived
@@ -12,11 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from commnav_swarm.control import harness
 from commnav_swarm.environment import Environment
 from commnav_swarm.keys import BASE, robot_node
 from commnav_swarm.messages import Control, Estimate, LocalEstimate, Measurement
 from commnav_swarm.model import filter as info_filter
-from commnav_swarm.model import navigation as nav
 from commnav_swarm.model.filter import ChannelFilterFusion, InfoState
 from commnav_swarm.model.sensing import noise_covariance
 from commnav_swarm.packet import Packet
@@ -59,32 +59,22 @@ def step(s: BaseState, k: int, inbox: list[Packet], env: Environment) -> tuple[B
         for j in connected
     ]
     posterior = info_filter.update(predicted, measurements)
-    downlink = _controls(k, posterior.mean_m, arrived, env)
+    downlink = _controls(k, posterior, arrived, env)
     return BaseState(posterior, None), _estimate(k, posterior, connected), downlink
 
 
-def _controls(k: int, x_hat: np.ndarray, arrived: dict[int, Measurement], env: Environment) -> list[Packet]:
-    """u_j for every j in N_b[k] from Eq. 17 at x̂[k|k]; robots the base cannot hear are unknown (NaN)."""
+def _controls(k: int, posterior: InfoState, arrived: dict[int, Measurement], env: Environment) -> list[Packet]:
+    """u_j for every j in N_b[k] from the scenario's controller (``paper-nf``: Eq. 17 at x̂[k|k]); the base knows
+    the positions of the robots whose measurement arrived, and only those."""
     if not arrived:
         return []
-    connected = np.array(sorted(arrived), dtype=np.intp)
-    q = np.full((len(env.scenario.robots), 2), np.nan)
-    for j, m in arrived.items():
-        q[j] = m.position_m
-    pairs = nav.all_pairs(connected)
-    try:
-        t = nav.terms(q, env.robot_radii_m, x_hat, connected, pairs, env.navigation, env.nav_world)
-    except nav.CollisionError:
-        # Reported positions that touch can only come from a faulty or lying robot (the shield keeps honest ones
-        # apart): send no control this step rather than act on them; the robots fall back to random search.
+    connected = tuple(sorted(arrived))
+    obs = harness.observe(env, k, connected, {j: m.position_m for j, m in arrived.items()}, posterior, connected)
+    u = harness.plan(env, obs)
+    if u is None:  # the controller chose not to control this step: the robots search
         return []
-    u = nav.safe_step(t, q, env.robot_radii_m, x_hat, connected, pairs, connected, env.navigation, env.nav_world).u_m
     return [
-        Packet(
-            BASE,
-            robot_node(int(j)),
-            Control(step=k, sender=BASE, robot=int(j), u_m=(float(uj[0]), float(uj[1]))),
-        )
+        Packet(BASE, robot_node(j), Control(step=k, sender=BASE, robot=j, u_m=(float(uj[0]), float(uj[1]))))
         for j, uj in zip(connected, u, strict=True)
     ]
 

@@ -15,11 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from commnav_swarm.control import harness
 from commnav_swarm.environment import Environment
 from commnav_swarm.keys import BASE, BROADCAST, robot_node
 from commnav_swarm.messages import Beacon, Control, LocalEstimate, Measurement, RobotReport, Tick
 from commnav_swarm.model import filter as info_filter
-from commnav_swarm.model import navigation as nav
 from commnav_swarm.model.filter import InfoState
 from commnav_swarm.model.motion import random_search_step, shielded_step
 from commnav_swarm.model.sensing import measure, noise_covariance
@@ -85,7 +85,7 @@ def act(s: RobotState, tick: Tick, inbox: list[Packet], env: Environment) -> tup
     else:
         beacons = {p.msg.robot: p.msg for p in inbox if isinstance(p.msg, Beacon) and p.msg.robot != s.robot}
         neighbours = tuple(sorted(beacons))
-        u = _decentralized_control(s, beacons, env)
+        u = _decentralized_control(s, beacons, env, k)
         controlled = True
         mean = s.local.mean_m
         estimate = _point(mean)
@@ -97,8 +97,8 @@ def act(s: RobotState, tick: Tick, inbox: list[Packet], env: Environment) -> tup
         (float(u[0]), float(u[1])),
         others,
         env.obstacle_discs,
-        env.disc.center_m,
-        env.disc.radius_m,
+        (float(env.shield_world.disc_center_m[0]), float(env.shield_world.disc_center_m[1])),
+        env.shield_world.disc_radius_m,
     )
     new_q = (s.position_m[0] + dx, s.position_m[1] + dy)
     shielded = (dx, dy) != (float(u[0]), float(u[1]))
@@ -115,23 +115,16 @@ def act(s: RobotState, tick: Tick, inbox: list[Packet], env: Environment) -> tup
     return RobotState(s.robot, new_q, s.local), report
 
 
-def _decentralized_control(s: RobotState, beacons: dict[int, Beacon], env: Environment) -> np.ndarray:
-    """u_j = −μ₀ d_j of the robot's own navigation function φ_j (Eq. 18) at its local estimate x̂_j[k|k]."""
-    n = len(env.scenario.robots)
-    q = np.full((n, 2), np.nan)
-    radii = env.robot_radii_m.copy()
-    q[s.robot] = s.position_m
-    for j, b in beacons.items():
-        q[j] = b.position_m
-        radii[j] = b.radius_m
-    selves = np.array([s.robot])
-    pairs = nav.star_pairs(s.robot, np.array(sorted(beacons), dtype=np.intp))
+def _decentralized_control(s: RobotState, beacons: dict[int, Beacon], env: Environment, k: int) -> np.ndarray:
+    """u_j from the scenario's controller for this robot alone (``paper-nf``: its own navigation function φ_j,
+    Eq. 18, at its local estimate x̂_j[k|k]), knowing itself and the neighbours whose beacons arrived."""
     assert s.local is not None
-    try:
-        t = nav.terms(q, radii, s.local.mean_m, selves, pairs, env.navigation, env.nav_world)
-    except nav.CollisionError:
-        return np.zeros(2)  # a beacon that overlaps this robot is faulty or forged: do not move on it
-    return nav.safe_step(t, q, radii, s.local.mean_m, selves, pairs, selves, env.navigation, env.nav_world).u_m[0]
+    positions = {s.robot: s.position_m, **{j: b.position_m for j, b in beacons.items()}}
+    radii = {j: b.radius_m for j, b in beacons.items()}
+    neighbours = tuple(sorted(beacons))
+    obs = harness.observe(env, k, (s.robot,), positions, s.local, neighbours, radii)
+    u = harness.plan(env, obs)
+    return np.zeros(2) if u is None else u[0]
 
 
 def _point(v: np.ndarray) -> Point:

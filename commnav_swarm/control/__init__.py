@@ -1,0 +1,12 @@
+"""Controllers are plugins: anything with ``controls(obs: Observation) -> array (len(obs.controlled), 2)``.
+
+Built-ins: ``paper-nf`` (the paper's navigation functions, Eq. 16–18), ``nf-no-comm`` (the same without the
+communication constraint) and ``cbf-connectivity`` (a control-barrier QP). A scenario chooses one with
+``controller = …`` and passes it ``[controller_params]``; see :mod:`.registry` for user controllers and
+:mod:`.harness` for what happens to the returned steps.
+"""
+
+from commnav_swarm.control.observation import Observation
+from commnav_swarm.control.registry import Controller, ControllerError, builtins, load_controller
+
+__all__ = ["Controller", "ControllerError", "Observation", "builtins", "load_controller"]

@@ -1,0 +1,102 @@
+"""Calling a controller inside the run: build its Observation, check what it returns, make the step safe.
+
+The same functions run in ``commnav sim``, in the base and robot processes of ``commnav up`` and in sweeps, so a
+user's controller is deterministic wherever it runs (given a deterministic controller). What comes back is checked
+— the shape (len(obs.controlled), 2) and finite values, else :class:`ControllerError` naming the controller — then
+saturated at the maximum step and, robot by robot, halved until its own proximity check passes against every body
+the caller knows (the check the safety shield applies, :func:`commnav_swarm.model.navigation.proximity_ok`).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from commnav_swarm.control.observation import Observation
+from commnav_swarm.control.registry import ControllerError
+from commnav_swarm.model import navigation as nav
+
+if TYPE_CHECKING:
+    from commnav_swarm.environment import Environment
+    from commnav_swarm.model.filter import InfoState
+
+Point = tuple[float, float]
+
+
+def observe(
+    env: Environment,
+    step: int,
+    controlled: tuple[int, ...],
+    positions_m: dict[int, Point],
+    estimate: InfoState,
+    connected: tuple[int, ...],
+    radii_m: dict[int, float] | None = None,
+) -> Observation:
+    """The Observation of a caller that knows ``positions_m`` (robot → q_j[k]) and estimates the target as
+    ``estimate``; ``radii_m`` overrides the scenario's radii (a robot takes its neighbours' from their beacons)."""
+    s = env.scenario
+    n = len(s.robots)
+    q = np.full((n, 2), np.nan)
+    radii = env.robot_radii_m.copy()
+    for j, p in positions_m.items():
+        q[j] = p
+    for j, r in (radii_m or {}).items():
+        radii[j] = r
+    return Observation(
+        step=step,
+        dt_s=s.dt_s,
+        mode=s.mode,
+        controlled=tuple(int(j) for j in controlled),
+        known=tuple(sorted(positions_m)),
+        connected=tuple(connected),
+        positions_m=q,
+        radii_m=radii,
+        target_estimate_m=np.array(estimate.mean_m),
+        target_covariance_m2=np.array(estimate.cov_m2),
+        sweet_spot_radius_m=s.sensing.sweet_spot_radius_m,
+        max_step_m=s.navigation.max_step_m,
+        base_m=np.array(s.base.position_m, dtype=float),
+        safe_disc_center_m=np.array(env.disc.center_m),
+        safe_disc_radius_m=env.disc.radius_m,
+        workspace_radius_m=s.workspace.radius_m,
+        obstacle_centers_m=env.obstacle_centers_m.copy(),
+        obstacle_radii_m=env.obstacle_radii_m.copy(),
+        base_threshold_db=s.channel.base_threshold_db,
+        believed_snr_db=env.channel.believed_snr_bilinear_db,
+        params=env.controller_params,
+    )
+
+
+def plan(env: Environment, obs: Observation) -> np.ndarray | None:
+    """The controlled robots' steps (rows in ``obs.controlled`` order), or None: no control this step."""
+    name = env.scenario.controller
+    try:
+        raw = env.controller.controls(obs)
+    except ControllerError:
+        raise
+    except Exception as exc:
+        raise ControllerError(f"controller {name!r} raised {type(exc).__name__}: {exc}") from None
+    if raw is None:
+        return None
+    try:
+        u = np.array(raw, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ControllerError(f"controller {name!r} returned something that is not an array: {exc}") from None
+    expected = (len(obs.controlled), 2)
+    if u.shape != expected:
+        raise ControllerError(f"controller {name!r} returned shape {u.shape}, expected {expected}")
+    if not np.isfinite(u).all():
+        raise ControllerError(f"controller {name!r} returned a step that is not finite: {u.tolist()}")
+    u = nav.saturate(u, obs.max_step_m)
+    world = env.shield_world
+    known = np.asarray(obs.known, dtype=np.intp)
+    q = np.asarray(obs.positions_m)
+    for row, j in enumerate(obs.controlled):
+        for _ in range(nav.MAX_HALVINGS + 1):
+            if nav.proximity_ok(q, obs.radii_m, u[row : row + 1], np.array([j]), known, world):
+                break
+            u[row] *= 0.5
+        else:
+            u[row] = 0.0
+    return u
