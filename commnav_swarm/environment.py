@@ -6,6 +6,7 @@ processes agree on the true channel, the believed map and the safe disc (q_0, r_
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -261,30 +262,18 @@ def ring_extremes_m(path_m: np.ndarray) -> np.ndarray:
 
 
 def channel_params(s: Scenario) -> ChannelParams:
-    c = s.channel
+    """The channel model's parameters: every field of the scenario's ``[channel]`` table under its own name (read
+    once, not copied field by field), plus the geometry and the step the model needs from the rest of the scenario."""
+    table = msgspec.structs.asdict(s.channel)
+    names = {f.name for f in dataclasses.fields(ChannelParams)}
     return ChannelParams(
+        **{k: v for k, v in table.items() if k in names},
         base_m=s.base.position_m,
         workspace_radius_m=s.workspace.radius_m,
-        gamma0_db=c.gamma0_db,
-        robot_gamma0_db=c.robot_gamma0_db,
-        path_loss_exponent=c.path_loss_exponent,
-        reference_distance_m=c.reference_distance_m,
         obstacle_centers_m=tuple(o.center_m for o in s.obstacles),
         obstacle_radii_m=tuple(o.radius_m for o in s.obstacles),
         obstacle_attenuation_db=tuple(o.attenuation_db for o in s.obstacles),
-        shadowing_sigma_db=c.shadowing_sigma_db,
-        decorrelation_distance_m=c.decorrelation_distance_m,
-        rician_k_base=c.rician_k_base,
-        rician_k_robot=c.rician_k_robot,
-        multipath=c.multipath,
-        carrier_hz=c.carrier_hz,
-        doppler_hz=c.doppler_hz,
-        scatterers=c.scatterers,
         dt_s=s.dt_s,
-        base_threshold_db=c.base_threshold_db,
-        robot_threshold_db=c.robot_threshold_db,
-        knowledge=c.knowledge,
-        map_resolution_m=c.map_resolution_m,
     )
 
 

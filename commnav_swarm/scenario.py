@@ -23,6 +23,7 @@ from typing import Annotated, Any, Literal, get_args, get_origin, get_type_hints
 import msgspec
 
 from commnav_swarm.errors import UsageError
+from commnav_swarm.model.channel import MULTIPATH_MODELS, RECEIVERS
 
 PositiveFloat = Annotated[float, msgspec.Meta(gt=0.0)]
 NonNegativeFloat = Annotated[float, msgspec.Meta(ge=0.0)]
@@ -109,9 +110,12 @@ class Channel(_Struct, kw_only=True):
     decorrelation_distance_m: PositiveFloat = 3.09  # its decorrelation distance (measured indoors)
     rician_k_base: NonNegativeFloat = 14.56  # K_b (measured indoors)
     rician_k_robot: NonNegativeFloat = 14.56
-    # How the Rician gain varies (see commnav_swarm.model.channel): "static_field" (one value per map cell, fixed),
-    # "per_packet" (a fresh draw per packet) or "sum_of_sinusoids" (a Clarke/Jakes field of position and time).
-    multipath: Literal["none", "static_field", "per_packet", "sum_of_sinusoids"] = "none"
+    # How the Rician gain varies — a name in commnav_swarm.model.channel.MULTIPATH_MODELS: "none", "static_field"
+    # (one value per map cell, fixed), "per_packet" (a fresh draw per packet) or "sum_of_sinusoids" (a Clarke/Jakes
+    # field of position and time).
+    multipath: Literal[tuple(MULTIPATH_MODELS)] = "none"  # type: ignore[valid-type]
+    # What a receiver does with a packet — a name in RECEIVERS: "threshold" keeps it iff its SNR exceeds γ_t (γ_r).
+    receiver: Literal[tuple(RECEIVERS)] = "threshold"  # type: ignore[valid-type]
     # The next three shape the sum-of-sinusoids field only. f_c sets the wavelength λ = c/f_c, hence how fast the
     # field decorrelates with distance, J0(2πd/λ). The paper gives no carrier; 2.4 GHz (λ = 12.5 cm) is the band of
     # common indoor robot radios (Wi-Fi, IEEE 802.15.4).

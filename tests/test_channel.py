@@ -313,3 +313,24 @@ def test_the_noisy_map_does_not_know_the_random_shadowing_field() -> None:
     without = load("fig4")
     plain = ChannelModel(channel_params(without), without.seed)
     assert np.array_equal(plain.believed_map_db(), plain.mean_map_db())  # σ = 0: nothing to leave out
+
+
+def test_channel_models_and_receivers_are_registered_by_name() -> None:
+    """The scenario accepts exactly the registered names; each model gives finite gains of the right shape."""
+    from typing import get_args, get_type_hints
+
+    from commnav_swarm.environment import channel_params
+    from commnav_swarm.model.channel import MULTIPATH_MODELS, RECEIVERS, ChannelModel
+    from commnav_swarm.scenario import Channel, load
+
+    hints = get_type_hints(Channel)
+    assert set(get_args(hints["multipath"])) == set(MULTIPATH_MODELS)
+    assert set(get_args(hints["receiver"])) == set(RECEIVERS)
+    points = np.array([[0.0, 0.0], [3.0, 4.0]])
+    for name in MULTIPATH_MODELS:
+        s = load("fig4", [f"channel.multipath={name}"])
+        model = ChannelModel(channel_params(s), s.seed)
+        mean, snr = model.base_snr_db([0, 1], points, 7)
+        _, robot = model.robot_snr_db([(0, 1)], points[:1], points[1:], 7)
+        assert snr.shape == mean.shape == (2,) and robot.shape == (1,) and np.isfinite([*snr, *robot]).all()
+        assert model.multipath_db.shape == model.mean_map_db().shape

@@ -85,7 +85,8 @@ class ChannelParams:
     decorrelation_distance_m: float
     rician_k_base: float
     rician_k_robot: float
-    multipath: str
+    multipath: str  # a name in MULTIPATH_MODELS
+    receiver: str  # a name in RECEIVERS
     carrier_hz: float
     doppler_hz: float
     scatterers: int
@@ -239,25 +240,14 @@ class ChannelModel:
         self.wave_number = wave_number(params.carrier_hz)
         self._waves: dict[tuple[int, int], np.ndarray] = {}
         self._pair_waves: tuple[tuple, np.ndarray, np.ndarray] | None = None
+        self.multipath = MULTIPATH_MODELS[params.multipath]()
+        self.receiver = RECEIVERS[params.receiver]()
 
     @cached_property
     def multipath_db(self) -> np.ndarray:
-        """10 log10 g of the base links at every cell centre: the static field, the sum-of-sinusoids field at t = 0
-        (sampled, not averaged), or zero for per-packet and no multipath. Built on first use: the nodes that plan
-        with the map without multipath never need it."""
-        p = self.params
-        n = self.grid.axis_m.size
-        if p.multipath == "static_field":
-            rng = field_generator(self.seed, Purpose.MULTIPATH_FIELD)
-            gain = rician_gain(p.rician_k_base, rng.standard_normal((n, n)), rng.standard_normal((n, n)))
-            return 10.0 * np.log10(np.maximum(gain, 1e-300))
-        if p.multipath == "sum_of_sinusoids":
-            pts = self.grid.points_m.reshape(-1, 2)
-            out = np.concatenate(
-                [self._base_field_db(pts[i : i + _MAP_CHUNK], 0) for i in range(0, len(pts), _MAP_CHUNK)]
-            )
-            return out.reshape(n, n)
-        return np.zeros((n, n))
+        """10 log10 g of the base links at every cell centre, as the multipath model makes it (zero for per-packet
+        and no multipath). Built on first use: nodes that plan with the map without multipath never need it."""
+        return self.multipath.map_db(self)
 
     def waves(self, a: int, b: int) -> np.ndarray:
         """The plane waves of field (a, b), drawn once and kept: (0, 0) is the base field, (lo + 1, hi + 1) the
@@ -346,29 +336,14 @@ class ChannelModel:
 
     def _base_snr_db(self, robots: list[int], points_m: np.ndarray, step: int) -> tuple[np.ndarray, np.ndarray]:
         mean = self.base_mean_snr_db(points_m)
-        mode = self.params.multipath
-        if mode == "static_field":
-            rows, cols = self.grid.cell_index(np.atleast_2d(points_m))
-            return mean, mean + self.multipath_db[rows, cols]
-        if mode == "per_packet":
-            k = self.params.rician_k_base
-            fade = np.array([self.fading_db(BASE_NODE, j, step, k) for j in robots])
-            return mean, mean + fade
-        if mode == "sum_of_sinusoids":
-            return mean, mean + self._base_field_db(np.asarray(points_m, dtype=float), step)
-        return mean, mean.copy()
+        return mean, mean + self.multipath.base_db(self, robots, np.asarray(points_m, dtype=float), step)
 
     def robot_snr_db(
         self, pairs: list[tuple[int, int]], a_m: np.ndarray, b_m: np.ndarray, step: int
     ) -> tuple[np.ndarray, np.ndarray]:
         """(mean, instantaneous) SNR in dB of robot–robot links ``pairs`` with endpoints ``a_m``, ``b_m``."""
         mean = self.robot_mean_snr_db(a_m, b_m)
-        if self.params.multipath == "none":
-            return mean, mean.copy()
-        if self.params.multipath == "sum_of_sinusoids":
-            return mean, mean + self._robot_field_db(pairs, a_m, b_m, step)
-        k = self.params.rician_k_robot
-        return mean, mean + np.array([self.fading_db(i, j, step, k) for i, j in pairs])
+        return mean, mean + self.multipath.robot_db(self, pairs, a_m, b_m, step)
 
     # --- maps -----------------------------------------------------------------------------------------------
 
@@ -414,4 +389,85 @@ class ChannelModel:
 
 def delivered(snr_db: np.ndarray | float, threshold_db: float) -> np.ndarray | bool:
     """Packet-dropping receiver: a packet survives iff its instantaneous SNR exceeds the threshold (Eq. 11)."""
-    return np.asarray(snr_db) > threshold_db
+    return ThresholdReceiver().delivered(snr_db, threshold_db)
+
+
+# --- multipath models and receivers, registered by name ---------------------------------------------------------
+
+
+class NoMultipath:
+    """No fading: the instantaneous SNR is the mean of Eq. 10."""
+
+    def map_db(self, ch: ChannelModel) -> np.ndarray:
+        n = ch.grid.axis_m.size
+        return np.zeros((n, n))
+
+    def base_db(self, ch: ChannelModel, robots: list[int], points_m: np.ndarray, step: int) -> np.ndarray:
+        return np.zeros(len(np.atleast_2d(points_m)))
+
+    def robot_db(self, ch: ChannelModel, pairs: list[tuple[int, int]], a_m, b_m, step: int) -> np.ndarray:
+        return np.zeros(len(pairs))
+
+
+class PerPacket(NoMultipath):
+    """A fresh Rician draw (Eq. 9) per packet and step on every link."""
+
+    def base_db(self, ch: ChannelModel, robots: list[int], points_m: np.ndarray, step: int) -> np.ndarray:
+        k = ch.params.rician_k_base
+        return np.array([ch.fading_db(BASE_NODE, j, step, k) for j in robots])
+
+    def robot_db(self, ch: ChannelModel, pairs: list[tuple[int, int]], a_m, b_m, step: int) -> np.ndarray:
+        k = ch.params.rician_k_robot
+        return np.array([ch.fading_db(i, j, step, k) for i, j in pairs])
+
+
+class StaticField(PerPacket):
+    """Base links: one Rician gain per map cell, fixed for the run (the "noisy map" of Fig. 5); robot–robot links
+    draw per packet."""
+
+    def map_db(self, ch: ChannelModel) -> np.ndarray:
+        n = ch.grid.axis_m.size
+        rng = field_generator(ch.seed, Purpose.MULTIPATH_FIELD)
+        gain = rician_gain(ch.params.rician_k_base, rng.standard_normal((n, n)), rng.standard_normal((n, n)))
+        return 10.0 * np.log10(np.maximum(gain, 1e-300))
+
+    def base_db(self, ch: ChannelModel, robots: list[int], points_m: np.ndarray, step: int) -> np.ndarray:
+        rows, cols = ch.grid.cell_index(np.atleast_2d(points_m))
+        return ch.multipath_db[rows, cols]
+
+
+class SumOfSinusoids:
+    """Clarke/Jakes fields of continuous position and time (module docstring)."""
+
+    def map_db(self, ch: ChannelModel) -> np.ndarray:
+        n = ch.grid.axis_m.size
+        pts = ch.grid.points_m.reshape(-1, 2)
+        chunks = [ch._base_field_db(pts[i : i + _MAP_CHUNK], 0) for i in range(0, len(pts), _MAP_CHUNK)]
+        return np.concatenate(chunks).reshape(n, n)
+
+    def base_db(self, ch: ChannelModel, robots: list[int], points_m: np.ndarray, step: int) -> np.ndarray:
+        return ch._base_field_db(points_m, step)
+
+    def robot_db(self, ch: ChannelModel, pairs: list[tuple[int, int]], a_m, b_m, step: int) -> np.ndarray:
+        return ch._robot_field_db(pairs, a_m, b_m, step)
+
+
+MULTIPATH_MODELS: dict[str, type] = {
+    "none": NoMultipath,
+    "static_field": StaticField,
+    "per_packet": PerPacket,
+    "sum_of_sinusoids": SumOfSinusoids,
+}
+"""Name (``channel.multipath``) → model with ``map_db``, ``base_db`` and ``robot_db`` (gains in dB to add to the
+mean SNR). A new model is one class here and its name in this table."""
+
+
+class ThresholdReceiver:
+    """The paper's packet-dropping receiver: a packet survives iff its SNR exceeds the threshold (Eq. 11)."""
+
+    def delivered(self, snr_db: np.ndarray | float, threshold_db: float) -> np.ndarray | bool:
+        return np.asarray(snr_db) > threshold_db
+
+
+RECEIVERS: dict[str, type] = {"threshold": ThresholdReceiver}
+"""Name (``channel.receiver``) → receiver with ``delivered(snr_db, threshold_db)``."""

@@ -20,7 +20,6 @@ import numpy as np
 from commnav_swarm.environment import Environment
 from commnav_swarm.keys import BASE, BROADCAST, CHANNEL, node_robot, robot_node
 from commnav_swarm.messages import Addressed, Inbox, LinkBatch, LinkDecision, Outbox, Tick
-from commnav_swarm.model.channel import delivered
 from commnav_swarm.packet import Packet
 
 
@@ -73,7 +72,7 @@ def route(packets: list[Packet], tick: Tick, env: Environment) -> list[tuple[Pac
         robots = [_robot_end(packets[i]) for i in base_idx]
         mean, snr = env.channel.base_snr_db(robots, np.array([positions[j] for j in robots]), k)
         for n, i in enumerate(base_idx):
-            out[i] = (packets[i], _decision(packets[i], k, mean[n], snr[n], params.base_threshold_db))
+            out[i] = (packets[i], _decision(packets[i], k, mean[n], snr[n], params.base_threshold_db, env))
 
     robot_idx = [i for i, p in enumerate(packets) if BASE not in (p.src, p.dst)]
     if robot_idx:
@@ -82,7 +81,7 @@ def route(packets: list[Packet], tick: Tick, env: Environment) -> list[tuple[Pac
         b = np.array([positions[j] for _, j in pairs])
         mean, snr = env.channel.robot_snr_db(pairs, a, b, k)
         for n, i in enumerate(robot_idx):
-            out[i] = (packets[i], _decision(packets[i], k, mean[n], snr[n], params.robot_threshold_db))
+            out[i] = (packets[i], _decision(packets[i], k, mean[n], snr[n], params.robot_threshold_db, env))
     return [d for d in out if d is not None]
 
 
@@ -149,7 +148,7 @@ def _robot_end(p: Packet) -> int:
     return robot
 
 
-def _decision(p: Packet, k: int, mean_db: float, snr_db: float, threshold_db: float) -> LinkDecision:
+def _decision(p: Packet, k: int, mean_db: float, snr_db: float, threshold_db: float, env: Environment) -> LinkDecision:
     return LinkDecision(
         step=k,
         sender=CHANNEL,
@@ -159,5 +158,5 @@ def _decision(p: Packet, k: int, mean_db: float, snr_db: float, threshold_db: fl
         mean_snr_db=float(mean_db),
         snr_db=float(snr_db),
         threshold_db=threshold_db,
-        delivered=bool(delivered(snr_db, threshold_db)),
+        delivered=bool(env.channel.receiver.delivered(snr_db, threshold_db)),
     )
