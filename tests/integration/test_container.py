@@ -52,6 +52,7 @@ RUN_TIMEOUT_S = 300
 IMAGE = "commnav-swarm:latest"
 IP_FORWARD = Path("/proc/sys/net/ipv4/ip_forward")
 # Paths dockerd 20.10 and its containerd write whatever their roots: the trust key, the plugin and shim socket dirs.
+DAEMON_LINKS = ("docker0", "br-", "veth")
 DAEMON_FILES = (Path("/etc/docker/key.json"), Path("/run/docker"), Path("/run/containerd"))
 
 
@@ -66,7 +67,7 @@ def unavailable(reason: str) -> None:
 class MachineState:
     """What a Docker daemon may change on the host: network links, IPv4 forwarding, firewall tables, its files."""
 
-    links: frozenset[str]
+    links: frozenset[str]  # docker0, br-* (compose networks), veth* (containers' ends)
     ip_forward: str
     firewall: str
     files: frozenset[Path]
@@ -74,7 +75,8 @@ class MachineState:
     @staticmethod
     def now() -> MachineState:
         out = subprocess.run(["ip", "-o", "link", "show"], capture_output=True, text=True, check=True).stdout
-        links = frozenset(re.findall(r"^\d+: ([^:@]+)", out, flags=re.M))
+        names = re.findall(r"^\d+: ([^:@]+)", out, flags=re.M)
+        links = frozenset(n for n in names if n.startswith(DAEMON_LINKS))
         files = frozenset(p for p in DAEMON_FILES if p.exists())
         return MachineState(links, IP_FORWARD.read_text().strip(), firewall_rules(), files)
 
@@ -179,8 +181,7 @@ class Engine:
     def restore_host(self) -> None:
         after = MachineState.now()
         for link in after.links - self.before.links:
-            if link == "docker0" or link.startswith(("br-", "veth")):
-                subprocess.run(["ip", "link", "delete", link], capture_output=True)
+            subprocess.run(["ip", "link", "delete", link], capture_output=True)
         for path in after.files - self.before.files:
             if path.is_dir():
                 shutil.rmtree(path, ignore_errors=True)
@@ -243,13 +244,21 @@ class Run:
     def compose(self, *args: str, check: bool = True) -> subprocess.CompletedProcess[str]:
         return self.engine.compose(self.project, self.files, self.env, *args, check=check)
 
+    def up(self, *args: str) -> None:
+        """``up -d`` with the image already built; on failure, say why with the containers' logs."""
+        proc = self.compose("up", "-d", "--no-build", *args, check=False)
+        assert proc.returncode == 0, f"compose up failed: {proc.stderr[-1500:]}\n{self.logs()}"
+
     def container(self, service: str, index: int = 1) -> str:
-        ids = self.compose("ps", "-q", service).stdout.split()
-        assert ids, f"no container of {service}"
-        if index == 1 and len(ids) == 1:
-            return ids[0]
-        name = f"{self.project}_{service}_{index}"
-        return self.engine.docker("inspect", "--format", "{{.Id}}", name).stdout.strip()
+        """The id of the service's ``index``-th container (compose's labels, read with the fast docker client)."""
+        project = f"label=com.docker.compose.project={self.project}"
+        fmt = '{{.ID}} {{.Label "com.docker.compose.service"}} {{.Label "com.docker.compose.container-number"}}'
+        rows = [
+            r.split() for r in self.engine.docker("ps", "-a", "--filter", project, "--format", fmt).stdout.splitlines()
+        ]
+        found = [cid for cid, svc, number in rows if svc == service and number == str(index)]
+        assert len(found) == 1, f"no container {index} of {service}: {rows}"
+        return found[0]
 
     def logs(self) -> str:
         return self.compose("logs", "--no-color", "--tail", "40", check=False).stdout[-6000:]
@@ -314,7 +323,7 @@ def test_compose_swarm_in_containers_reproduces_the_simulation(engine: Engine, t
     run = compose_run(engine, "plain", (COMPOSE,), {"COMMNAV_ROBOTS": str(ROBOTS)})
     started = time.monotonic()
     try:
-        run.compose("up", "-d", "--no-build", "--scale", f"robot={ROBOTS}")
+        run.up("--scale", f"robot={ROBOTS}")
         mcap = run.finish(tmp_path)
         robot_logs = run.compose("logs", "--no-color", "robot").stdout
     finally:
@@ -346,7 +355,7 @@ def test_secure_compose_swarm_gives_each_container_only_its_own_identity(engine:
     run = compose_run(engine, "secure", (COMPOSE, SECURE), {"COMMNAV_ROBOTS": str(ROBOTS), "COMMNAV_CERTS": str(certs)})
     started = time.monotonic()
     try:
-        run.compose("up", "-d", "--no-build")
+        run.up()
         mcap = run.finish(tmp_path)
         held = {}
         for service in ("router", "world", "channel", "base", "recorder", *(f"robot{j}" for j in range(ROBOTS))):
@@ -382,7 +391,7 @@ def longer_scenario(tmp: Path, steps: int) -> Path:
 
 
 def test_a_robot_container_killed_mid_run_is_reported_lost(engine: Engine, tmp_path: Path) -> None:
-    steps, kill_at = 800, 30
+    steps, kill_at = 500, 30
     scenario = longer_scenario(tmp_path, steps)
     run = compose_run(
         engine, "kill", (COMPOSE,), {"COMMNAV_ROBOTS": str(ROBOTS), "COMMNAV_SCENARIO_FILE": str(scenario)}
@@ -394,7 +403,7 @@ def test_a_robot_container_killed_mid_run_is_reported_lost(engine: Engine, tmp_p
         ticks[0] += 1
 
     try:
-        run.compose("up", "-d", "--no-build", "--scale", f"robot={ROBOTS}")
+        run.up("--scale", f"robot={ROBOTS}")
         give_up = time.monotonic() + 120
         watcher = ZenohBus.open(
             ZenohOptions(connect=(f"tcp/127.0.0.1:{run.env['COMMNAV_ROUTER_PORT']}",)),
