@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 from distributed import Client
 
-from commnav_swarm.analysis.executors import open_executor
+from commnav_swarm.analysis.executors import chunk_size, open_executor
 from commnav_swarm.analysis.sweep import SweepSpec, run_sweep
 from tests.integration.swarm import wait_until
 from tests.test_analysis import RING, commnav, read_csv
@@ -142,3 +142,11 @@ def test_an_interrupted_local_cluster_sweep_resumes_and_equals_the_local_sweep(t
     local = commnav(*sweep, "--out", str(tmp_path / "local"), timeout_s=180)
     assert local.returncode == 0, local.stderr[-2000:]
     assert read_csv(out / "results.csv") == read_csv(tmp_path / "local" / "results.csv")
+
+
+def test_chunks_hold_about_a_second_of_runs_and_keep_the_end_balanced() -> None:
+    assert chunk_size(100, 2, None) == 1  # nothing timed yet
+    assert chunk_size(100, 2, 0.5) == 2  # ~1 s of 0.5 s runs
+    assert chunk_size(100, 2, 0.01) == 13  # 100 short runs: at most a quarter of a worker's share (100 / 8)
+    assert chunk_size(3, 2, 0.001) == 1
+    assert chunk_size(0, 2, 0.1) == 1

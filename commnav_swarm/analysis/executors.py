@@ -23,6 +23,7 @@ import math
 import os
 import signal
 import socket
+import statistics
 import time
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
@@ -50,6 +51,9 @@ TASKS_PER_SLOT = 4
 """A task never holds more than 1/4 of a worker's share of what is left, so the end of a sweep stays balanced."""
 IN_FLIGHT_PER_SLOT = 2
 """Tasks submitted per worker thread at a time: one running, one queued, so no worker waits for the client."""
+TIMED_ITEMS = 32
+"""Chunks are sized by the median compute time of the last this many runs: robust to a worker's first run (which
+pays its imports) and following a sweep whose runs get longer or shorter."""
 
 
 class Executor(Protocol):
@@ -90,7 +94,7 @@ class LocalExecutor:
 
 
 def chunk_size(remaining: int, slots: int, seconds_per_item: float | None) -> int:
-    """How many items the next Dask task gets: enough for :data:`TASK_S` of work at the measured mean time per item
+    """How many items the next Dask task gets: enough for :data:`TASK_S` of work at the measured time per item
     (1 until a first item has been timed), never more than ``remaining / (TASKS_PER_SLOT × slots)``."""
     if seconds_per_item is None or remaining <= 0:
         return 1
@@ -130,14 +134,16 @@ class DaskExecutor:
     def map_unordered(self, fn: Callable[[T], R], items: Sequence[T]) -> Iterator[tuple[T, R]]:
         from distributed import as_completed
 
+        if not items:
+            return
         queue = deque(items)
         in_flight: dict[Any, tuple[Any, list[T]]] = {}  # future key → (future, its items)
-        timed, seconds = 0, 0.0
+        recent: deque[float] = deque(maxlen=TIMED_ITEMS)  # compute times of the last items, in seconds
         self.last_chunk_sizes = []
         running = as_completed()
 
         def submit() -> None:
-            size = chunk_size(len(queue), self.slots(), seconds / timed if timed else None)
+            size = chunk_size(len(queue), self.slots(), statistics.median(recent) if recent else None)
             chunk = [queue.popleft() for _ in range(min(size, len(queue)))]
             future = self.client.submit(run_chunk, fn, chunk, pure=False)
             in_flight[future.key] = (future, chunk)
@@ -159,7 +165,7 @@ class DaskExecutor:
                         "finished runs are saved: run again to resume"
                     ) from None
                 for item, (result, dt) in zip(chunk, results, strict=True):
-                    timed, seconds = timed + 1, seconds + dt
+                    recent.append(dt)
                     yield item, result
                 if queue:
                     submit()
