@@ -339,6 +339,21 @@ CERT_MOUNTS = (
 )
 
 
+# Run in robot 0's container: its uid, the head of its own key, every file holding a line of any of the swarm's keys
+# (its own, the CA's, every other node's: one grep through the whole file system), reads of other nodes' key paths.
+KEY_PROBE = """id -u; head -c 27 /etc/commnav/certs/robot-0.key; echo
+for line in "$@"; do set -- "$@" -e "$line"; shift; done
+held=$(grep -rlF "$@" / --exclude-dir=proc --exclude-dir=sys --exclude-dir=dev 2>/dev/null | tr '\\n' ' ')
+echo "holding keys: $held"
+cat /etc/commnav/certs/robot-1.key /etc/commnav/certs/ca.key /etc/commnav/certs/base.key 2>&1 || true
+"""
+
+
+def fingerprint(key: Path) -> str:
+    """A line of a PEM key that no other file holds (its first line of base64)."""
+    return key.read_text().splitlines()[1]
+
+
 def test_secure_compose_swarm_gives_each_container_only_its_own_identity(engine: Engine, tmp_path: Path) -> None:
     certs = tmp_path / "certs"
     subprocess.run(
@@ -362,9 +377,8 @@ def test_secure_compose_swarm_gives_each_container_only_its_own_identity(engine:
             mounts = engine.docker("inspect", "--format", CERT_MOUNTS, run.container(service)).stdout.split()
             held[service] = sorted(Path(m).name for m in mounts)
         probe = run.compose(
-            "run", "--rm", "--no-deps", "--entrypoint", "sh", "robot0", "-c",
-            "id -u; find / -path /proc -prune -o -name '*.key' -print; head -c 27 /etc/commnav/certs/robot-0.key; echo;"
-            " cat /etc/commnav/certs/robot-1.key /etc/commnav/certs/ca.key /etc/commnav/certs/base.key 2>&1 || true",
+            "run", "--rm", "--no-deps", "--entrypoint", "sh", "robot0", "-c", KEY_PROBE,
+            "probe", *(fingerprint(k) for k in sorted(certs.glob("*.key"))),
         )  # fmt: skip
     finally:
         run.down()
@@ -372,10 +386,10 @@ def test_secure_compose_swarm_gives_each_container_only_its_own_identity(engine:
     for service, names in held.items():
         who = "robot-" + service[len("robot") :] if service.startswith("robot") else service
         assert names == sorted(["ca.crt", f"{who}.crt", f"{who}.key"]), service
-    uid, found, own, *refused = probe.stdout.strip().splitlines()
+    uid, own, holding, *refused = probe.stdout.strip().splitlines()
     assert uid == "10001"
-    assert found == "/etc/commnav/certs/robot-0.key"  # the only private key anywhere in robot 0's container
-    assert own == "-----BEGIN PRIVATE KEY-----"  # …and the node can read it
+    assert own == "-----BEGIN PRIVATE KEY-----"  # robot 0 can read its own key…
+    assert holding.split(": ", 1)[1].split() == ["/etc/commnav/certs/robot-0.key"]  # …the only key in its file system
     assert len(refused) == 3 and all("No such file" in line for line in refused), refused
     assert recording_facts(engine, mcap)["summary"]["history_sha256"] == sim_digest(engine, SCENARIO)
 
