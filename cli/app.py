@@ -465,6 +465,12 @@ def print_summary(s: dict[str, Any]) -> None:
         f"sweet spot r_s = {s['sweet_spot_radius_m']} m · target estimate RMSE (2nd half) = "
         f"{number(rmse)} m · min clearance = {number(clearance)} m"
     )
+    converged = s.get("convergence_step")
+    shield = sum(s.get("shield_activations", []))
+    console.print(
+        f"converged at step {converged}" if converged is not None else "not converged within the run",
+        f"· shield activations {shield}",
+    )
     console.print(f"history sha256 {s['history_sha256']}")
 
 
