@@ -405,7 +405,7 @@ def longer_scenario(tmp: Path, steps: int) -> Path:
 
 
 def test_a_robot_container_killed_mid_run_is_reported_lost(engine: Engine, tmp_path: Path) -> None:
-    steps, kill_at = 500, 30
+    steps, kill_at = 1500, 30  # a loaded 2-core machine ran ~470 steps between seeing step 30 and the kill landing
     scenario = longer_scenario(tmp_path, steps)
     run = compose_run(
         engine, "kill", (COMPOSE,), {"COMMNAV_ROBOTS": str(ROBOTS), "COMMNAV_SCENARIO_FILE": str(scenario)}
@@ -436,6 +436,7 @@ def test_a_robot_container_killed_mid_run_is_reported_lost(engine: Engine, tmp_p
             wait_until(victim_claimed, 180, "the robot container to claim an id")
             victim_id = int(claimed[0])
             wait_until(lambda: ticks[0] >= kill_at, 180, f"step {kill_at} of the compose run")
+            asked_at = ticks[0]
             engine.docker("kill", victim)
             killed_at = ticks[0]
         finally:
@@ -444,7 +445,8 @@ def test_a_robot_container_killed_mid_run_is_reported_lost(engine: Engine, tmp_p
         assert engine.docker("inspect", "--format", "{{.State.ExitCode}}", victim).stdout.strip() == "137"  # SIGKILL
     finally:
         run.down()
-    print(f"compose run with a killed robot: {time.monotonic() - started:.1f} s (killed at step ~{killed_at})")
+    took = time.monotonic() - started
+    print(f"compose run with a killed robot: {took:.1f} s (kill asked at step ~{asked_at}, done by ~{killed_at})")
     facts = recording_facts(engine, mcap)
     result, alive_steps = facts["summary"], facts["alive_steps"]
     assert result["steps"] == steps  # the run completed…
