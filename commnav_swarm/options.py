@@ -179,7 +179,11 @@ class NodeOptions(SwarmOptions):
     )
     join_timeout_s: float = field(
         default=60.0,
-        metadata=flag("--join-timeout", help="World: wait this long for the swarm to join [s].", env="JOIN_TIMEOUT"),
+        metadata=flag(
+            "--join-timeout",
+            help="World: wait this long for the swarm to join; a robot without --id: for an id [s].",
+            env="JOIN_TIMEOUT",
+        ),
     )
     require: tuple[str, ...] = field(
         default=(),

@@ -10,6 +10,7 @@ step period with whatever has arrived; later packets are dropped and their laten
 from __future__ import annotations
 
 import json
+import time
 import uuid
 
 from commnav_swarm.keys import robot_node
@@ -30,10 +31,17 @@ class RobotNode(InboxNode):
         self.inbox = InboxBuffer(self, self.rt.name, ACT_SHARE)
 
     def claim_id(self) -> int:
-        """Ask the world for a free robot id (retrying until the world answers)."""
+        """Ask the world for a free robot id, retrying until it answers — for ``--join-timeout`` seconds at most (a
+        robot under the secure profile may not claim at all: its certificate names its id, so it needs ``--id``)."""
         assert self.rt.bus is not None
         token = uuid.uuid4().hex
+        give_up = time.monotonic() + self.opts.join_timeout_s
         while True:
+            if time.monotonic() > give_up:
+                raise RuntimeError(
+                    f"no world answered the id claim within {self.opts.join_timeout_s:g} s (--join-timeout); start "
+                    "the world, or give this robot --id j (which a robot of the secure profile must)"
+                )
             self.rt.heartbeat.beat()
             for reply in self.rt.bus.ask(self.rt.keys.claim(token), b"", timeout_s=1.0):
                 answer = json.loads(reply)
