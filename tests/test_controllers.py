@@ -84,6 +84,15 @@ def test_the_example_runs_in_sim_as_a_swarm_and_in_a_sweep(tmp_path: Path) -> No
     assert len(rows) == 1 + 2 * 2 * 4  # header, controllers × runs × robots
 
 
+@pytest.mark.parametrize(("name", "mode"), [("nf-no-comm", "decentralized"), ("cbf-connectivity", "centralized")])
+def test_builtins_in_lockstep_processes_equal_the_simulator(tmp_path: Path, name: str, mode: str) -> None:
+    """The node that calls the controller loads it (robots when decentralized, the base when centralized)."""
+    args = ("--scenario", "fig4", "--set", f"controller={name}", "--mode", mode, "--steps", "40")
+    up = commnav("up", *args, "--record", str(tmp_path / "r.mcap"), "--json")
+    assert up.returncode == 0, up.stderr[-2000:]
+    assert summary_of(up)["history_sha256"] == summary_of(commnav("sim", *args, "--json"))["history_sha256"]
+
+
 def test_a_broken_robot_controller_fails_the_swarm_cleanly(tmp_path: Path) -> None:
     """Decentralized: the robots call the controller; the first failure ends the run, with its message, no hang."""
     up = commnav("up", "--set", f"controller={BAD}:raises", "--mode", "decentralized", "--steps", "30",
