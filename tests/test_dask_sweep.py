@@ -14,13 +14,16 @@ from pathlib import Path
 import pytest
 from distributed import Client
 
-from commnav_swarm.analysis.executors import chunk_size, open_executor
+from commnav_swarm.analysis.executors import WORKER_CONFIG, DaskExecutor, chunk_size, open_executor
 from commnav_swarm.analysis.sweep import SweepSpec, run_sweep
 from tests.integration.swarm import wait_until
 from tests.test_analysis import RING, commnav, read_csv
 
 SWEEP = ["sweep", "--scenario", "fig4", "--vary", "channel.rician_k=0,16", "--vary", f"{RING}=10,28", "--runs", "2"]
 SWEEP += ["--steps", "40"]  # 8 runs, the 4 with r_s = 28 m fail when they build their maps
+
+
+DASK_YAML = Path(__file__).parents[1] / "docker" / "dask" / "dask.yaml"
 
 
 def free_port() -> int:
@@ -49,10 +52,11 @@ def scheduler(tmp_path: Path) -> Iterator[tuple[str, Client]]:
     address = f"tcp://127.0.0.1:{free_port()}"
     procs: list[subprocess.Popen] = []
     client = None
+    env = {**os.environ, "DASK_CONFIG": str(DASK_YAML)}  # as the README and the compose file start workers
 
     def start(*args: str) -> None:
         log = open(tmp_path / f"dask-{len(procs)}.log", "w")  # noqa: SIM115 (closed with the process)
-        procs.append(subprocess.Popen(["dask", *args], stdout=log, stderr=log, start_new_session=True))
+        procs.append(subprocess.Popen(["dask", *args], stdout=log, stderr=log, start_new_session=True, env=env))
         log.close()
 
     try:
@@ -61,6 +65,9 @@ def scheduler(tmp_path: Path) -> Iterator[tuple[str, Client]]:
         for _ in range(2):
             start("worker", address, "--nworkers", "1", "--nthreads", "1", "--no-dashboard", "--death-timeout", "60")
         client.wait_for_workers(2, timeout=60)
+        # dask.yaml reached the workers: their environment lacks the nanny's default MALLOC_TRIM_THRESHOLD_.
+        trim = client.run(lambda: os.environ.get("MALLOC_TRIM_THRESHOLD_"))  # a lambda runs the worker's os.environ
+        assert set(trim.values()) == {None}, trim
         yield address, client
     finally:
         if client is not None:
@@ -142,6 +149,20 @@ def test_an_interrupted_local_cluster_sweep_resumes_and_equals_the_local_sweep(t
     local = commnav(*sweep, "--out", str(tmp_path / "local"), timeout_s=180)
     assert local.returncode == 0, local.stderr[-2000:]
     assert read_csv(out / "results.csv") == read_csv(tmp_path / "local" / "results.csv")
+
+
+def test_the_local_clusters_workers_run_at_full_speed() -> None:
+    with open_executor("dask", jobs=1) as executor:
+        assert isinstance(executor, DaskExecutor)
+        trim = executor.client.run(lambda: os.environ.get("MALLOC_TRIM_THRESHOLD_"))
+    assert set(trim.values()) == {None}, trim  # see WORKER_CONFIG
+
+
+def test_the_workers_dask_yaml_is_the_local_clusters_worker_config() -> None:
+    import yaml
+
+    environ = yaml.safe_load(DASK_YAML.read_text())["distributed"]["nanny"]["pre-spawn-environ"]
+    assert {f"distributed.nanny.pre-spawn-environ.{k}": v for k, v in environ.items()} == WORKER_CONFIG
 
 
 def test_chunks_hold_about_a_second_of_runs_and_keep_the_end_balanced() -> None:

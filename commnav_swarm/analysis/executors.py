@@ -51,6 +51,11 @@ TASKS_PER_SLOT = 4
 """A task never holds more than 1/4 of a worker's share of what is left, so the end of a sweep stays balanced."""
 IN_FLIGHT_PER_SLOT = 2
 """Tasks submitted per worker thread at a time: one running, one queued, so no worker waits for the client."""
+WORKER_CONFIG = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
+"""Dask configuration for the worker processes a LocalCluster starts. A nanny starts its worker with
+MALLOC_TRIM_THRESHOLD_=65536 by default; any explicit value turns off glibc's adaptive mmap threshold, and a run
+(many NumPy arrays allocated and freed) then costs ~70 % more CPU time. None leaves it unset. Workers started by
+hand or in containers take the same setting from ``docker/dask/dask.yaml`` (``DASK_CONFIG``)."""
 TIMED_ITEMS = 32
 """Chunks are sized by the median compute time of the last this many runs: robust to a worker's first run (which
 pays its imports) and following a sweep whose runs get longer or shorter."""
@@ -234,14 +239,17 @@ def open_executor(name: str = "local", scheduler: str | None = None, jobs: int |
     import logging
 
     if scheduler is None:
-        cluster = distributed.LocalCluster(
-            n_workers=max(1, jobs or os.cpu_count() or 1),
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=None,
-            silence_logs=logging.CRITICAL,  # the cluster's chatter is not the user's business; results carry errors
-            preload=[__name__],  # dask_setup below
-        )
+        import dask
+
+        with dask.config.set(WORKER_CONFIG):
+            cluster = distributed.LocalCluster(
+                n_workers=max(1, jobs or os.cpu_count() or 1),
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+                silence_logs=logging.CRITICAL,  # the cluster's chatter is not the user's business; results say errors
+                preload=[__name__],  # dask_setup below
+            )
         client = distributed.Client(cluster)
     else:
         cluster = None

@@ -9,8 +9,9 @@
 # The sweep's client (the `commnav sweep` process) saves the runs and writes results.csv on its own machine; it needs
 # the same commnav-swarm as the image (`pip install '.[dask]'` from the same checkout) because the workers run the
 # functions it sends by name. One thread per worker process: a run is Python-bound, so threads would share one core.
-# The image's entrypoint is `commnav`; here it is `dask`, and the image's `commnav health` check (for Zenoh nodes) is
-# replaced.
+# Workers by hand on other machines: `DASK_CONFIG=docker/dask/dask.yaml dask worker tcp://HOST:8786 --nthreads 1`
+# (dask.yaml keeps the runs at full speed: see there). The image's entrypoint is `commnav`; here it is `dask`, and the
+# image's `commnav health` check (for Zenoh nodes) is replaced.
 
 x-dask: &dask
   image: commnav-swarm:${COMMNAV_TAG:-latest}
@@ -18,6 +19,8 @@ x-dask: &dask
     context: ../..
     dockerfile: docker/Dockerfile
   entrypoint: ["dask"]
+  volumes:
+    - ./dask.yaml:/etc/dask/commnav.yaml:ro  # read by every dask process (why: see the file)
   read_only: true
   tmpfs:
     - /tmp
