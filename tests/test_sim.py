@@ -61,6 +61,14 @@ def test_history_records_every_link_and_the_connected_sets() -> None:
     assert len(delivered_pairs) == int(h.neighbours.sum())
 
 
+@pytest.mark.parametrize("preset", ["fig4", "fig8"])
+def test_no_collision_and_no_nan_over_a_few_seeds(preset: str) -> None:
+    """The fast representative of the 200-seed test below (with drops and random search)."""
+    for seed in range(8):
+        s = summary(sim.run(*prepared(preset, f"seed={seed}", "steps=60")))
+        assert s["min_clearance_m"] > 0 and all(p[0] is not None for p in s["final"]["positions_m"]), seed
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("preset", PRESETS)
 def test_no_collision_and_no_nan_over_200_seeds(preset: str) -> None:
