@@ -92,6 +92,9 @@ def plan(env: Environment, obs: Observation) -> np.ndarray | None:
     world = env.shield_world
     known = np.asarray(obs.known, dtype=np.intp)
     q = np.asarray(obs.positions_m)
+    controlled = np.asarray(obs.controlled, dtype=np.intp)
+    if nav.proximity_ok(q, obs.radii_m, u, controlled, known, world):
+        return u  # every robot's step passes as it is (each robot is checked on its own, so one call suffices)
     for row, j in enumerate(obs.controlled):
         for _ in range(nav.MAX_HALVINGS + 1):
             if nav.proximity_ok(q, obs.radii_m, u[row : row + 1], np.array([j]), known, world):
