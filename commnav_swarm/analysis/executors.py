@@ -9,8 +9,8 @@ need the same environment as the client (the same ``commnav-swarm`` installed; i
 * ``local``: a pool of spawned worker processes (``jobs``, default all cores), or this process when ``jobs`` is 1.
 * ``dask``: ``dask.distributed`` (the ``[dask]`` extra). With a scheduler address the sweep runs on that cluster's
   workers; without one a ``LocalCluster`` of ``jobs`` single-threaded worker processes is started for the sweep
-  (~1 s) and closed after it. Runs are grouped into tasks so the scheduler's cost per task (0.5–10 ms measured) stays
-  far below the work in a task (see :func:`chunk_size`).
+  (~1 s) and closed after it. Runs are grouped into tasks so the scheduler's cost per task stays far below the work
+  in a task (:data:`TASK_S`, :func:`chunk_size`).
 
 Open an executor with :func:`open_executor` (a context manager): it checks its options and, for Dask, connects or
 starts the cluster once, so a bad or unreachable scheduler is one :class:`~commnav_swarm.errors.UsageError` before
@@ -45,8 +45,9 @@ CONNECT_TIMEOUT_S = 10.0
 WORKER_WAIT_S = 60.0
 """How long a sweep waits for the first worker to join a scheduler that has none."""
 TASK_S = 1.0
-"""Target compute time of one Dask task: at 0.5–10 ms of scheduling per task that is ≤ 1 % overhead, while the
-progress bar and the saved runs (resume) lag the workers by about a second."""
+"""Target compute time of one Dask task: the scheduler costs ~2 ms per task on this 2-core machine (bench_sweep; up
+to ~9 ms under load), ≤ 1 % of a second, while the progress bar and the saved runs (resume) stay about a second
+behind the workers. Runs longer than this go one per task."""
 TASKS_PER_SLOT = 4
 """A task never holds more than 1/4 of a worker's share of what is left, so the end of a sweep stays balanced."""
 IN_FLIGHT_PER_SLOT = 2
