@@ -121,8 +121,10 @@ def terms(
     pairs: np.ndarray,
     p: NavParams,
     world: NavWorld,
+    gradients: bool = True,
 ) -> NavTerms:
-    """J, log β and gradients (Eq. 12–15, 17, 18) for robot positions ``q_m`` (N, 2).
+    """J, log β and gradients (Eq. 12–15, 17, 18) for robot positions ``q_m`` (N, 2); with ``gradients=False``
+    only J and log β (the gradients are left zero: what the safe step's merit test needs, at a third less cost).
 
     Rows of ``q_m`` for robots in neither ``selves`` nor ``pairs`` are never read (they may be NaN: unknown).
     Raises CollisionError if any factor of β is not positive.
@@ -146,8 +148,9 @@ def terms(
     dist = np.sqrt((rel * rel).sum(axis=1))
     err = dist - p.sweet_spot_radius_m
     J = float(err @ err)
-    scale = 2.0 * err / np.where(dist > 0.0, dist, np.inf)
-    grad_J[selves] = scale[:, None] * rel
+    if gradients:
+        scale = 2.0 * err / np.where(dist > 0.0, dist, np.inf)
+        grad_J[selves] = scale[:, None] * rel
 
     # Static factors (Eq. 13): each self against every M' obstacle and the edge of the safe disc.
     rel_c = qs[:, None, :] - world.static_centers_m[None, :, :]
@@ -160,8 +163,9 @@ def terms(
     if diff.min() <= 0.0 or rho[:, -1].min() <= 0.0:
         raise CollisionError(_describe_static_collision(selves, diff))
     log_beta = float(np.log(diff).sum())
-    diff[:, -1] *= -1.0
-    grad_lb[selves] = 2.0 * (rel_c / diff[:, :, None]).sum(axis=1)
+    if gradients:
+        diff[:, -1] *= -1.0
+        grad_lb[selves] = 2.0 * (rel_c / diff[:, :, None]).sum(axis=1)
 
     # Robot–robot factors β_ij and the collision-avoidance terms g_ij (Eq. 13, 15), on contiguous x and y columns
     # (gathers and bincounts of 1-D arrays are several times faster than on strided (P, 2) views at N = 256).
@@ -180,6 +184,8 @@ def terms(
         dp = np.sqrt(d2)
         short = np.maximum(p.collision_range_m - dp, 0.0)
         J += p.a * float((short * short * short).sum())
+        if not gradients:
+            return NavTerms(J, log_beta, grad_J, grad_lb)
         # Per pair: ∇ log β_ij = 2 (q_i − q_j)/β_ij and ∇g_ij = g'(r)(q_i − q_j)/r, added to i, subtracted from j.
         w_lb = 2.0 / beta_p
         w_g = -3.0 * p.a * short * short / dp
@@ -270,7 +276,7 @@ def safe_step(
             moved = q.copy()
             moved[robots] += u
             try:
-                after = merit(terms(moved, radii_m, target_m, selves, pairs, p, world), p.kappa)
+                after = merit(terms(moved, radii_m, target_m, selves, pairs, p, world, gradients=False), p.kappa)
             except CollisionError:
                 after = np.inf
             if after < start:
