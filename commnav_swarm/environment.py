@@ -24,7 +24,7 @@ from commnav_swarm import scenario as scenario_mod
 from commnav_swarm.control.registry import Controller, boundary_of, load_controller
 from commnav_swarm.model.channel import ChannelModel, ChannelParams
 from commnav_swarm.model.filter import InfoState
-from commnav_swarm.model.navigation import NavParams, NavWorld
+from commnav_swarm.model.navigation import NavWorld
 from commnav_swarm.model.sensing import SensingParams
 from commnav_swarm.model.target import TargetMotion, scripted_position
 from commnav_swarm.model.workspace import NoSafeDiscError, SafeDisc, safe_disc
@@ -112,24 +112,6 @@ class Environment:
         return SensingParams(p.alpha, p.epsilon_m2, p.lambda_, p.sweet_spot_radius_m)
 
     @cached_property
-    def navigation(self) -> NavParams:
-        n = self.scenario.navigation
-        return NavParams(
-            n.kappa, n.a, n.collision_range_m, self.scenario.sensing.sweet_spot_radius_m, n.gain, n.max_step_m
-        )
-
-    @cached_property
-    def nav_world(self) -> NavWorld:
-        """The M' obstacles inside the safe disc and the disc itself (Eq. 12–13)."""
-        inside = [self.scenario.obstacles[i] for i in self.disc.obstacles_inside]
-        return NavWorld(
-            np.array([o.center_m for o in inside], dtype=float).reshape(-1, 2),
-            np.array([o.radius_m for o in inside], dtype=float),
-            np.array(self.disc.center_m),
-            self.disc.radius_m,
-        )
-
-    @cached_property
     def target_motion(self) -> TargetMotion:
         return target_motion(self.scenario)
 
@@ -185,16 +167,21 @@ class Environment:
         return NavWorld(self.obstacle_centers_m, self.obstacle_radii_m, centre, radius)
 
     @cached_property
+    def target_path_m(self) -> np.ndarray:
+        """Points of the target's scripted path over the run (:func:`target_path_m`), computed once."""
+        return target_path_m(self.scenario)
+
+    @cached_property
     def holds_sweet_spot_ring(self) -> bool:
         """The safe disc holds the sweet-spot ring around every point of the target's path (always, unless the
         scenario sets ``navigation.partial_ring_ok``)."""
-        path = target_path_m(self.scenario)
+        path = self.target_path_m
         reach = np.linalg.norm(path - np.array(self.disc.center_m), axis=1).max()
         return bool(reach + ring_radius_m(self.scenario) < self.disc.radius_m)
 
     def _require_trajectory_in_disc(self) -> None:
         center = np.array(self.disc.center_m)
-        path = target_path_m(self.scenario)
+        path = self.target_path_m
         outside = np.linalg.norm(path - center, axis=1) >= self.disc.radius_m
         if outside.any():
             x = path[int(np.argmax(outside))]

@@ -19,8 +19,6 @@ target then; q_j[k+1] is where step k's move took the robot):
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 CONVERGENCE_SHARE = 0.05
@@ -39,10 +37,11 @@ def step_sweet_spot_errors_m(
     target_m: tuple[float, float],
     sweet_spot_radius_m: float,
 ) -> list[float]:
-    """e_j[k] of one step from plain floats (the live views see one step at a time; NumPy's per-call cost would
-    dominate there)."""
-    tx, ty = target_m
-    return [abs(math.hypot(x - tx, y - ty) - sweet_spot_radius_m) for x, y in after_m]
+    """e_j[k] of one step (the live views see one step at a time), as plain floats."""
+    if not after_m:
+        return []
+    after = np.asarray(after_m, dtype=float)[None]
+    return sweet_spot_errors_m(after, np.asarray([target_m], dtype=float), sweet_spot_radius_m)[0].tolist()
 
 
 def convergence_step(errors_m: np.ndarray, sweet_spot_radius_m: float) -> int | None:

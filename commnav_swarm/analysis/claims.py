@@ -49,10 +49,15 @@ def interval(values: Sequence[float]) -> dict[str, Any]:
     return {"mean": mean, "ci95": [mean - half, mean + half], "n": len(finite)}
 
 
+def differences(a: Summaries, b: Summaries, metric: Callable[[dict[str, Any]], float]) -> dict[int, float]:
+    """Seed → metric(b's run) − metric(a's run), for the seeds both experiments ran."""
+    by_seed = {s["seed"]: metric(s) for s in a}
+    return {s["seed"]: metric(s) - by_seed[s["seed"]] for s in b if s["seed"] in by_seed}
+
+
 def paired(a: Summaries, b: Summaries, metric: Callable[[dict[str, Any]], float]) -> dict[str, Any]:
     """Interval of metric(b[r]) − metric(a[r]) over the runs r present in both (matched by seed)."""
-    by_seed = {s["seed"]: metric(s) for s in a}
-    return interval([metric(s) - by_seed[s["seed"]] for s in b if s["seed"] in by_seed])
+    return interval(list(differences(a, b, metric).values()))
 
 
 def above_zero(iv: dict[str, Any]) -> bool:
@@ -196,8 +201,8 @@ def robustness_claim(
     measured: dict[str, Any] = {}
     less, more = [], []
     for name, metric in DEGRADATION_METRICS.items():
-        cent = {s["seed"]: metric(s) - metric(p) for s, p in _by_seed(cent_noisy, cent_perfect)}
-        dec = {s["seed"]: metric(s) - metric(p) for s, p in _by_seed(dec_noisy, dec_perfect)}
+        cent = differences(cent_perfect, cent_noisy, metric)
+        dec = differences(dec_perfect, dec_noisy, metric)
         advantage = interval([cent[k] - dec[k] for k in cent if k in dec])
         measured[name] = {
             "centralized_degradation": interval(list(cent.values())),
@@ -231,8 +236,3 @@ def robustness_claim(
         "multipath": model,
         "measured": measured,
     }
-
-
-def _by_seed(a: Summaries, b: Summaries) -> list[tuple[dict[str, Any], dict[str, Any]]]:
-    other = {s["seed"]: s for s in b}
-    return [(s, other[s["seed"]]) for s in a if s["seed"] in other]

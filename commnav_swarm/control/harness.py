@@ -59,6 +59,7 @@ def observe(
         base_m=np.array(s.base.position_m, dtype=float),
         safe_disc_center_m=np.array(env.disc.center_m),
         safe_disc_radius_m=env.disc.radius_m,
+        safe_disc_obstacles=env.disc.obstacles_inside,
         workspace_radius_m=s.workspace.radius_m,
         obstacle_centers_m=env.obstacle_centers_m.copy(),
         obstacle_radii_m=env.obstacle_radii_m.copy(),

@@ -33,10 +33,12 @@ def nav_params(obs: Observation) -> nav.NavParams:
 
 def safe_disc_world(obs: Observation) -> nav.NavWorld:
     """The M' obstacles wholly inside the safe disc, and the disc (Eq. 12–13)."""
-    centre = obs.safe_disc_center_m
-    inside = np.linalg.norm(obs.obstacle_centers_m - centre, axis=1) + obs.obstacle_radii_m < obs.safe_disc_radius_m
+    inside = list(obs.safe_disc_obstacles)
     return nav.NavWorld(
-        obs.obstacle_centers_m[inside].reshape(-1, 2), obs.obstacle_radii_m[inside], centre, obs.safe_disc_radius_m
+        obs.obstacle_centers_m[inside].reshape(-1, 2),
+        obs.obstacle_radii_m[inside],
+        obs.safe_disc_center_m,
+        obs.safe_disc_radius_m,
     )
 
 

@@ -36,6 +36,7 @@ class Observation:
     base_m: np.ndarray  # (2,) q_b
     safe_disc_center_m: np.ndarray  # (2,) q_0 of the believed safe region's disc (Eq. 11–13)
     safe_disc_radius_m: float  # r_c
+    safe_disc_obstacles: tuple[int, ...]  # the M' obstacles wholly inside the safe disc (Eq. 12), by index
     workspace_radius_m: float  # R
     obstacle_centers_m: np.ndarray  # (M, 2) every obstacle
     obstacle_radii_m: np.ndarray  # (M,)
