@@ -19,14 +19,18 @@ from commnav_swarm import metrics
 from commnav_swarm.environment import Environment
 from commnav_swarm.keys import BASE, RECORDER, WORLD, node_robot
 from commnav_swarm.messages import (
+    LATE,
     ROBOT_LOST,
     RUN_COMPLETE,
     STOPPED,
+    TIMING,
     Estimate,
+    Inbox,
     LinkBatch,
     LinkDecision,
     Message,
     NodeEvent,
+    Outbox,
     RobotReport,
     Tick,
 )
@@ -53,6 +57,8 @@ class History:
     links: dict[str, np.ndarray]  # one row per decision: step, src, dst, kind, mean_snr_db, snr_db, delivered
     events: list[NodeEvent] = field(default_factory=list)
     rejected_recorded: dict[str, int] = field(default_factory=dict)  # reason → inputs the recorder filed as rejected
+    realtime: bool = False  # the ticks carried the wall clock (the real-time clock ran the run)
+    envelopes: int = 0  # outboxes, inboxes and reports of the complete steps: the messages with a step deadline
 
     @property
     def steps(self) -> int:
@@ -90,6 +96,20 @@ class History:
             h.update(arr.tobytes())
         return h.hexdigest()
 
+    def late_envelopes(self) -> int:
+        """How many envelopes arrived after their step's deadline, from the nodes' ``late`` events and the world's
+        ``timing`` events (the lockstep clock has no deadlines: its ``late`` events are plain text and not counted)."""
+        late = 0
+        for e in self.events:
+            if e.event not in (LATE, TIMING) or e.sender != e.node:
+                continue
+            try:
+                detail = json.loads(e.detail)
+                late += len(detail["lateness_s" if e.event == LATE else "late_reports_s"])
+            except (ValueError, TypeError, KeyError):
+                continue  # not a real-time lateness record
+        return late
+
     def uplink_delivered(self) -> np.ndarray:
         """(K, N): robot j's uplink reached the base at step k."""
         out = np.zeros((self.steps, self.robots), dtype=bool)
@@ -112,6 +132,7 @@ class HistoryBuilder:
         self.links: list[LinkDecision] = []
         self.events: list[NodeEvent] = []
         self.rejected_recorded: dict[str, int] = {}
+        self.envelopes: dict[int, int] = {}  # step → outboxes, inboxes and reports seen
 
     def observe_rejected(self, reason: str) -> None:
         """Count one input the recorder filed under ``/_rejected`` (by its reason)."""
@@ -129,6 +150,8 @@ class HistoryBuilder:
             self.reports[(msg.step, msg.robot)] = msg
         elif isinstance(msg, NodeEvent):
             self.events.append(msg)
+        if isinstance(msg, Outbox | Inbox | RobotReport):
+            self.envelopes[msg.step] = self.envelopes.get(msg.step, 0) + 1
 
     def complete_steps(self) -> int:
         """How many steps 0..K−1 closed: ticks from 0 without a gap, the last one only if the world announced the
@@ -197,6 +220,8 @@ class HistoryBuilder:
             links=_link_arrays([d for d in self.links if d.step < K]),
             events=list(self.events),
             rejected_recorded=dict(self.rejected_recorded),
+            realtime=any(t.wall_time_s is not None for t in self.ticks.values()),
+            envelopes=sum(n for k, n in self.envelopes.items() if k < K),
         )
 
 
@@ -281,6 +306,7 @@ def summary(h: History) -> dict[str, Any]:
             "holds_sweet_spot_ring": h.env.holds_sweet_spot_ring,
         },
         "packets": {"sent": int(h.links["delivered"].size), "delivered": int(h.links["delivered"].sum())},
+        "late_fraction": metrics.late_fraction(h.late_envelopes(), h.envelopes) if h.realtime else None,
         "lost_robots": lost,
         "rejected": rejected_inputs(h.events, h.rejected_recorded),
         "history_sha256": h.digest(),

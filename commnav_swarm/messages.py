@@ -176,6 +176,12 @@ ROBOT_LOST = "robot_lost"
 """NodeEvent of the world: a robot left the roster (its process died or stalled)."""
 STOPPED = "stopped"
 """A node's last NodeEvent; its detail is a JSON object with the node's published count and rejected inputs."""
+LATE = "late"
+"""NodeEvent under the real-time clock: envelopes that reached this node after their step's deadline; its detail is
+a JSON object ``{"step": k, "lateness_s": [...]}``, one lateness per late envelope."""
+TIMING = "timing"
+"""NodeEvent of the world under the real-time clock, once per step: ``{"step", "reports_on_time",
+"reports_missing", "late_reports_s": [...], "tick_lag_s"}``."""
 
 MESSAGE_TYPES: tuple[type[Message], ...] = (
     Tick,

@@ -15,6 +15,7 @@ target then; q_j[k+1] is where step k's move took the robot):
   steps after its loss count as not connected); over its live steps only: ``connected_fraction_alive``.
 * **clearance**: the smallest gap over the run between a robot's body and another robot, an obstacle, the
   workspace edge or the edge of the safe disc (negative: overlap).
+* **late fraction** (real-time clock only): the share of the envelopes with a step deadline that arrived after it.
 """
 
 from __future__ import annotations
@@ -108,3 +109,10 @@ def min_clearance_m(
     flat = np.concatenate([g.ravel() for g in gaps])
     flat = flat[~np.isnan(flat)]
     return float(flat.min()) if flat.size else None
+
+
+def late_fraction(late: int, envelopes: int) -> float | None:
+    """Real-time runs: the share of the envelopes with a step deadline (outboxes to the channel proxy, inboxes from
+    it, reports to the world) that arrived after it; None when there were none. A late envelope is not used in its
+    step (its packets count as lost there), so this is the clock's share of the losses beside the channel's."""
+    return late / envelopes if envelopes else None

@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
-from commnav_swarm import metrics
+from commnav_swarm import metrics, scenario
+from commnav_swarm.environment import Environment
+from commnav_swarm.history import HistoryBuilder, summary
+from commnav_swarm.messages import LATE, TIMING, Inbox, NodeEvent, Outbox, RobotReport, Tick
 
 
 def test_sweet_spot_error_uses_the_position_after_the_move() -> None:
@@ -34,3 +39,52 @@ def test_clearance_counts_the_safe_disc_edge() -> None:
     gap = metrics.min_clearance_m(q, np.array([0.5, 0.5]), np.zeros((0, 2)), np.zeros(0), 50.0, (0.0, 0.0), 10.0)
     assert gap == pytest.approx(0.5)  # 10 − 9 − 0.5 to the disc edge, closer than the robots (13 m) or the workspace
     assert metrics.min_clearance_m(np.full((1, 2, 2), np.nan), np.ones(2), [], [], 50.0, (0, 0), 10.0) is None
+
+
+def _realtime_history(late_events: list[NodeEvent], wall_time_s: float | None) -> dict:
+    """A two-step run of one robot, fed to the recorder's HistoryBuilder: each step a tick, the robot's outbox, its
+    inbox and its report (four envelopes per step counting the base's outbox), then ``late_events``."""
+    env = Environment.build(scenario.load("fig3", ["steps=2"]))
+    builder = HistoryBuilder(env)
+    for k in range(2):
+        builder.observe(
+            "",
+            Tick(
+                step=k,
+                sender="world",
+                t_s=k * 0.25,
+                target_m=(2.0, 0.0),
+                robots=(0,),
+                positions_m=((-26.0, -3.0),),
+                wall_time_s=wall_time_s,
+                period_s=0.25,
+            ),
+        )
+        builder.observe("", Outbox(step=k, sender="0", phase="sense"))
+        builder.observe("", Outbox(step=k, sender="base", phase="fuse"))
+        builder.observe("", Inbox(step=k, sender="channel", phase="route_down"))
+        builder.observe(
+            "", RobotReport(step=k, sender="0", robot=0, position_m=(-26.0, -3.0), controlled=True, neighbours=())
+        )
+    for e in late_events:
+        builder.observe("", e)
+    return summary(builder.finish())
+
+
+def test_late_fraction_counts_late_envelopes_of_a_realtime_run() -> None:
+    late = NodeEvent(
+        step=1, sender="0", event=LATE, node="0", detail=json.dumps({"step": 1, "lateness_s": [0.01, 0.02]})
+    )
+    timing = NodeEvent(
+        step=1,
+        sender="world",
+        event=TIMING,
+        node="world",
+        detail=json.dumps(
+            {"step": 1, "reports_on_time": 0, "reports_missing": 1, "late_reports_s": [0.3], "tick_lag_s": 0.0}
+        ),
+    )
+    lockstep_text = NodeEvent(step=1, sender="channel", event=LATE, node="channel", detail="outbox dropped")
+    assert _realtime_history([late, timing, lockstep_text], 1.0e9)["late_fraction"] == pytest.approx(3 / 8)
+    assert _realtime_history([], 1.0e9)["late_fraction"] == 0.0
+    assert _realtime_history([late], None)["late_fraction"] is None  # lockstep: no deadlines, no late fraction
