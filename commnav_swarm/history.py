@@ -17,7 +17,7 @@ import numpy as np
 
 from commnav_swarm import metrics
 from commnav_swarm.environment import Environment
-from commnav_swarm.keys import BASE, RECORDER, WORLD, node_robot
+from commnav_swarm.keys import RECORDER, WORLD
 from commnav_swarm.messages import (
     LATE,
     ROBOT_LOST,
@@ -28,6 +28,7 @@ from commnav_swarm.messages import (
     Inbox,
     LinkBatch,
     LinkDecision,
+    Measurement,
     Message,
     NodeEvent,
     Outbox,
@@ -35,6 +36,7 @@ from commnav_swarm.messages import (
     Tick,
 )
 from commnav_swarm.model.channel import BASE_NODE as BASE_CODE
+from commnav_swarm.packet import node_code
 from commnav_swarm.protocol.packets import KINDS, UPLINK_KINDS
 
 
@@ -58,6 +60,9 @@ class History:
     events: list[NodeEvent] = field(default_factory=list)
     rejected_recorded: dict[str, int] = field(default_factory=dict)  # reason → inputs the recorder filed as rejected
     realtime: bool = False  # the ticks carried the wall clock (the real-time clock ran the run)
+    # Noise receiver: per measurement that reached the base noisy, the SNR it was received at and z_rx − z_sent.
+    comm_noise_snr_db: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    comm_noise_error_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     envelopes: int = 0  # outboxes, inboxes and reports of the complete steps: the messages with a step deadline
 
     @property
@@ -133,6 +138,8 @@ class HistoryBuilder:
         self.events: list[NodeEvent] = []
         self.rejected_recorded: dict[str, int] = {}
         self.envelopes: dict[int, int] = {}  # step → outboxes, inboxes and reports seen
+        self.sent_z: dict[tuple[int, int], tuple[float, float]] = {}  # (step, robot) → z_j as the robot sent it
+        self.noisy_z: dict[tuple[int, int], tuple[tuple[float, float], float]] = {}  # … as received, and its SNR
 
     def observe_rejected(self, reason: str) -> None:
         """Count one input the recorder filed under ``/_rejected`` (by its reason)."""
@@ -152,6 +159,14 @@ class HistoryBuilder:
             self.events.append(msg)
         if isinstance(msg, Outbox | Inbox | RobotReport):
             self.envelopes[msg.step] = self.envelopes.get(msg.step, 0) + 1
+        if isinstance(msg, Outbox | Inbox):
+            for a in msg.packets:
+                if not isinstance(a.msg, Measurement):
+                    continue
+                if isinstance(msg, Outbox):
+                    self.sent_z[(msg.step, a.msg.robot)] = a.msg.z_m
+                elif a.snr_db is not None:
+                    self.noisy_z[(msg.step, a.msg.robot)] = (a.msg.z_m, a.snr_db)
 
     def complete_steps(self) -> int:
         """How many steps 0..K−1 closed: ticks from 0 without a gap, the last one only if the world announced the
@@ -222,12 +237,19 @@ class HistoryBuilder:
             rejected_recorded=dict(self.rejected_recorded),
             realtime=any(t.wall_time_s is not None for t in self.ticks.values()),
             envelopes=sum(n for k, n in self.envelopes.items() if k < K),
+            **self._comm_noise(K),
         )
 
-
-def _node_code(node: str) -> int:
-    robot = node_robot(node)
-    return BASE_CODE if node == BASE or robot is None else robot
+    def _comm_noise(self, K: int) -> dict[str, np.ndarray]:
+        pairs = [
+            (snr, np.subtract(z, self.sent_z[key]))
+            for key, (z, snr) in sorted(self.noisy_z.items())
+            if key[0] < K and key in self.sent_z
+        ]
+        return {
+            "comm_noise_snr_db": np.array([p[0] for p in pairs], dtype=float),
+            "comm_noise_error_m": np.array([p[1] for p in pairs], dtype=float).reshape(-1, 2),
+        }
 
 
 def _link_arrays(decisions: list[LinkDecision]) -> dict[str, np.ndarray]:
@@ -235,8 +257,8 @@ def _link_arrays(decisions: list[LinkDecision]) -> dict[str, np.ndarray]:
         (
             d.step,
             KINDS.index(d.kind),
-            _node_code(d.src),
-            _node_code(d.dst),
+            node_code(d.src),
+            node_code(d.dst),
             d.mean_snr_db,
             d.snr_db,
             d.delivered,

@@ -122,11 +122,15 @@ PacketMessage = Measurement | LocalEstimate | Control | Beacon
 :mod:`commnav_swarm.protocol.packets`."""
 
 
-class Addressed(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    """One packet inside an Outbox (``peer`` is its destination) or an Inbox (``peer`` is its source)."""
+class Addressed(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True, omit_defaults=True):
+    """One packet inside an Outbox (``peer`` is its destination) or an Inbox (``peer`` is its source).
+
+    In an Inbox of a noise receiver (``channel.receiver = "noise"``) ``snr_db`` is the SNR the receiver measured,
+    from which it knows the noise on the content (:mod:`commnav_swarm.model.comm_noise`); absent otherwise."""
 
     peer: NodeName
     msg: PacketMessage
+    snr_db: float | None = None
 
 
 class Outbox(Message, kw_only=True):

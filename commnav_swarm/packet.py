@@ -6,6 +6,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from commnav_swarm.messages import Addressed, Message, Outbox
+from commnav_swarm.model.channel import BASE_NODE
+from commnav_swarm.protocol.names import node_robot
 from commnav_swarm.protocol.packets import kind_of
 
 
@@ -17,6 +19,7 @@ class Packet:
     src: str
     dst: str
     msg: Message
+    snr_db: float | None = None  # as the receiver measured it, when its content is noisy (a noise receiver)
 
     @property
     def kind(self) -> str:
@@ -28,3 +31,9 @@ def outbox(step: int, sender: str, phase: str, packets: list[Packet]) -> Outbox:
     return Outbox(
         step=step, sender=sender, phase=phase, packets=tuple(Addressed(peer=p.dst, msg=p.msg) for p in packets)
     )
+
+
+def node_code(node: str) -> int:
+    """A node's id in link keys and link arrays: its robot index, or ``BASE_NODE`` for the base."""
+    robot = node_robot(node)
+    return BASE_NODE if robot is None else robot

@@ -114,8 +114,15 @@ class Channel(_Struct, kw_only=True):
     # (one value per map cell, fixed), "per_packet" (a fresh draw per packet) or "sum_of_sinusoids" (a Clarke/Jakes
     # field of position and time).
     multipath: Literal[tuple(MULTIPATH_MODELS)] = "none"  # type: ignore[valid-type]
-    # What a receiver does with a packet — a name in RECEIVERS: "threshold" keeps it iff its SNR exceeds γ_t (γ_r).
+    # What a receiver does with a packet — a name in RECEIVERS: "threshold" keeps it iff its SNR exceeds γ_t (γ_r);
+    # "noise" keeps it down to noise_floor_db, its measurement content noisy with per-axis variance
+    # σ_c² = noise_variance_at_0db_m2 / 10^(SNR_dB/10) (commnav_swarm.model.channel). γ_t and γ_r still bound the
+    # region the robots plan to stay in (Eq. 11): below them a measurement is kept but worth little.
     receiver: Literal[tuple(RECEIVERS)] = "threshold"  # type: ignore[valid-type]
+    # γ_f: below it a noise receiver cannot detect a packet at all (0 dB: the signal is as strong as the noise).
+    noise_floor_db: float = 0.0
+    # c: σ_c² at 0 dB. 10 m² gives σ_c = 1 m at γ_t = 10 dB and 0.1 m (the sensing noise at the sweet spot) at 30 dB.
+    noise_variance_at_0db_m2: PositiveFloat = 10.0
     # The next three shape the sum-of-sinusoids field only. f_c sets the wavelength λ = c/f_c, hence how fast the
     # field decorrelates with distance, J0(2πd/λ). The paper gives no carrier; 2.4 GHz (λ = 12.5 cm) is the band of
     # common indoor robot radios (Wi-Fi, IEEE 802.15.4).

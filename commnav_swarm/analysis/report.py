@@ -9,6 +9,8 @@ in-process run it came from are identical.
 * ``snr_map.png`` — the true SNR map to the base beside the map the base believed, unsafe regions in black (Fig. 5);
 * ``connectivity.png`` — per robot, uplink delivered/dropped over time and the running fraction connected;
 * ``tracking.png`` — target estimation error with its 2σ band, and each robot's distance to the sweet spot;
+* ``comm_noise.png`` — under a noise receiver only: the noise on every measurement that reached the base against the
+  SNR it was received at, the per-axis standard deviation in SNR bins beside the receiver's law σ_c(γ);
 * ``summary.json`` — the keys of ``commnav sim --json`` plus dropped packets per robot and link.
 """
 
@@ -78,6 +80,7 @@ def write_report(source: Path | History, out_dir: Path) -> dict[str, Any]:
         ("snr_map.png", plot_snr_maps),
         ("connectivity.png", plot_connectivity),
         ("tracking.png", plot_tracking),
+        *((("comm_noise.png", plot_comm_noise),) if h.comm_noise_snr_db.size else ()),
     ):
         fig = draw(h)
         fig.savefig(out_dir / name, dpi=DPI, bbox_inches="tight")
@@ -252,4 +255,39 @@ def plot_tracking(h: History, title: str | None = None) -> plt.Figure:
     bottom.set_ylabel("| ‖q_j[k+1] − x[k]‖ − r_s | (m)")
     bottom.set_xlabel("time (s)")
     bottom.legend(loc="upper right", fontsize=7, ncol=2)
+    return fig
+
+
+def comm_noise_by_snr(h: History, bin_db: float = 3.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The measured communication noise in SNR bins of ``bin_db``: bin centres (dB), the per-axis standard deviation
+    of z_rx − z_sent in each (m) and how many measurements each holds; bins with fewer than 5 are left out."""
+    snr, err = h.comm_noise_snr_db, h.comm_noise_error_m
+    edges = np.arange(np.floor(snr.min() / bin_db) * bin_db, snr.max() + bin_db, bin_db)
+    which = np.digitize(snr, edges) - 1
+    centres, std, count = [], [], []
+    for b in range(edges.size - 1):
+        sel = which == b
+        if sel.sum() >= 5:
+            centres.append(edges[b] + bin_db / 2)
+            std.append(float(np.sqrt(np.mean(err[sel] ** 2))))  # zero-mean noise: RMS per axis over both axes
+            count.append(int(sel.sum()))
+    return np.array(centres), np.array(std), np.array(count)
+
+
+def plot_comm_noise(h: History, title: str | None = None) -> plt.Figure:
+    """Effective measurement noise against SNR (noise receiver): samples, binned σ and the law σ_c(γ) = √(c/γ)."""
+    snr, err = h.comm_noise_snr_db, h.comm_noise_error_m
+    receiver = h.env.channel.receiver
+    fig, ax = plt.subplots(figsize=(8, 5), constrained_layout=True)
+    ax.scatter(snr, np.abs(err).ravel()[::2], s=4, color="tab:blue", alpha=0.25, label="|noise|, x axis")
+    ax.scatter(snr, np.abs(err).ravel()[1::2], s=4, color="tab:orange", alpha=0.25, label="|noise|, y axis")
+    centres, std, _ = comm_noise_by_snr(h)
+    ax.plot(centres, std, "ko", label="measured σ per axis (3 dB bins)")
+    grid = np.linspace(snr.min(), snr.max(), 200)
+    ax.plot(grid, np.sqrt([receiver.noise_variance_m2(g) for g in grid]), "k-", lw=1.2, label="law σ_c(γ) = √(c/γ)")
+    ax.set_yscale("log")
+    ax.set_xlabel("received SNR (dB)")
+    ax.set_ylabel("measurement noise added by the link (m)")
+    ax.set_title(title or f"{h.env.scenario.name}: communication noise of the measurements that reached the base")
+    ax.legend(loc="upper right", fontsize=8)
     return fig

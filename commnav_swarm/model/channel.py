@@ -46,7 +46,20 @@ exactly the pdf of Eq. 9: ``γ·2(K+1)/γ̄`` is non-central χ² with 2 degrees
 A per-packet draw is keyed by the unordered link and the step, so both directions of a link see the same SNR in a
 step (the paper's footnote 2); every field is a pure function of its key, so any process that evaluates it agrees.
 
-A packet-dropping receiver keeps a packet iff γ > γ_t (γ_r for robot–robot links).
+``receiver`` chooses what a receiver does with a packet:
+
+* ``threshold`` (the paper's packet-dropping receiver): keeps a packet iff γ > γ_t (γ_r for robot–robot links), and
+  what it keeps is exact.
+* ``noise`` (communication noise, the paper's open problem): keeps every packet down to a hard floor γ_f
+  (``noise_floor_db``: below it the receiver cannot detect the packet at all), and the measurement content of a
+  kept packet is noisy, with a per-axis variance that grows as the received SNR falls,
+
+      σ_c²(γ) = c / γ       (γ in linear units, c = ``noise_variance_at_0db_m2``, the variance at 0 dB),
+
+  the law of a quantity sent over an additive white Gaussian noise channel (received noise power / signal power =
+  1/γ, scaled to the quantity's units). With the default c = 10 m², σ_c is 1 m at γ_t = 10 dB, 0.32 m at 20 dB and
+  0.1 m at 30 dB (the sensing noise at the sweet spot). See :mod:`commnav_swarm.model.comm_noise` for which
+  content is noisy and how receivers weight it.
 """
 
 from __future__ import annotations
@@ -93,6 +106,8 @@ class ChannelParams:
     dt_s: float
     base_threshold_db: float
     robot_threshold_db: float
+    noise_floor_db: float
+    noise_variance_at_0db_m2: float
     knowledge: str
     map_resolution_m: float
 
@@ -241,7 +256,7 @@ class ChannelModel:
         self._waves: dict[tuple[int, int], np.ndarray] = {}
         self._pair_waves: tuple[tuple, np.ndarray, np.ndarray] | None = None
         self.multipath = MULTIPATH_MODELS[params.multipath]()
-        self.receiver = RECEIVERS[params.receiver]()
+        self.receiver = RECEIVERS[params.receiver](params)
 
     @cached_property
     def multipath_db(self) -> np.ndarray:
@@ -389,7 +404,7 @@ class ChannelModel:
 
 def delivered(snr_db: np.ndarray | float, threshold_db: float) -> np.ndarray | bool:
     """Packet-dropping receiver: a packet survives iff its instantaneous SNR exceeds the threshold (Eq. 11)."""
-    return ThresholdReceiver().delivered(snr_db, threshold_db)
+    return np.asarray(snr_db) > threshold_db
 
 
 # --- multipath models and receivers, registered by name ---------------------------------------------------------
@@ -463,11 +478,35 @@ mean SNR). A new model is one class here and its name in this table."""
 
 
 class ThresholdReceiver:
-    """The paper's packet-dropping receiver: a packet survives iff its SNR exceeds the threshold (Eq. 11)."""
+    """The paper's packet-dropping receiver: a packet survives iff its SNR exceeds the threshold (Eq. 11), and what
+    survives is exact."""
+
+    def __init__(self, params: ChannelParams) -> None:
+        self.params = params
+
+    def floor_db(self, threshold_db: float) -> float:
+        """The SNR a packet must exceed to be kept, on a link whose planning threshold is ``threshold_db``."""
+        return threshold_db
 
     def delivered(self, snr_db: np.ndarray | float, threshold_db: float) -> np.ndarray | bool:
-        return np.asarray(snr_db) > threshold_db
+        return delivered(snr_db, self.floor_db(threshold_db))
+
+    def noise_variance_m2(self, snr_db: float) -> float:
+        """Per-axis variance of the noise on a kept packet's measurement content: none."""
+        return 0.0
 
 
-RECEIVERS: dict[str, type] = {"threshold": ThresholdReceiver}
-"""Name (``channel.receiver``) → receiver with ``delivered(snr_db, threshold_db)``."""
+class NoiseReceiver(ThresholdReceiver):
+    """Communication-noise receiver: keeps packets down to the hard floor ``noise_floor_db`` whatever the link's
+    threshold; their measurement content carries noise of variance σ_c²(γ) = c / γ (module docstring)."""
+
+    def floor_db(self, threshold_db: float) -> float:
+        return self.params.noise_floor_db
+
+    def noise_variance_m2(self, snr_db: float) -> float:
+        return self.params.noise_variance_at_0db_m2 * 10.0 ** (-snr_db / 10.0)
+
+
+RECEIVERS: dict[str, type[ThresholdReceiver]] = {"threshold": ThresholdReceiver, "noise": NoiseReceiver}
+"""Name (``channel.receiver``) → receiver class, built with the channel's parameters: ``floor_db(threshold_db)``,
+``delivered(snr_db, threshold_db)`` and ``noise_variance_m2(snr_db)``."""

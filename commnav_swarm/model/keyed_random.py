@@ -37,6 +37,7 @@ class Purpose(IntEnum):
     SHADOWING_FIELD = 5
     MULTIPATH_FIELD = 6
     MULTIPATH_WAVES = 7
+    COMM_NOISE = 8
 
 
 def uniforms(seed: int, purpose: Purpose, a: int, b: int, step: int, n: int) -> list[float]:

@@ -1,7 +1,8 @@
 """The base-station role: fuse what arrived (information filter) and, centralized, compute every connected robot's
 control with the scenario's controller (by default the time-varying navigation function over N_b[k], Eq. 16–17).
 
-Centralized: the raw measurements that arrived are fused with R_j built from the base's own predicted estimate;
+Centralized: the raw measurements that arrived are fused with R_j built from the base's own predicted estimate (plus
+the link's noise σ_c² I under a noise receiver, :mod:`commnav_swarm.model.comm_noise`);
 N_b[k] is the set of robots whose measurement arrived, and only they receive a control. Decentralized: the arrived
 local posteriors are fused with channel filters (:mod:`commnav_swarm.model.filter`); robots steer themselves.
 """
@@ -16,6 +17,7 @@ from commnav_swarm.control import harness
 from commnav_swarm.environment import Environment
 from commnav_swarm.keys import BASE, robot_node
 from commnav_swarm.messages import Control, Estimate, LocalEstimate, Measurement
+from commnav_swarm.model import comm_noise
 from commnav_swarm.model import filter as info_filter
 from commnav_swarm.model.filter import ChannelFilterFusion, InfoState
 from commnav_swarm.model.sensing import noise_covariance
@@ -50,17 +52,28 @@ def step(s: BaseState, k: int, inbox: list[Packet], env: Environment) -> tuple[B
         state = BaseState(fusion.fused, fusion)
         return state, _estimate(k, fusion.fused, tuple(sorted(posteriors))), []
 
-    arrived = {p.msg.robot: p.msg for p in inbox if isinstance(p.msg, Measurement)}
+    packets = {p.msg.robot: p for p in inbox if isinstance(p.msg, Measurement)}
+    arrived = {j: p.msg for j, p in packets.items()}
     connected = tuple(sorted(arrived))
     predicted = info_filter.predict_for_step(s.estimate, k, A, Q)
     x_pred = predicted.mean_m
     measurements = [
-        (np.asarray(arrived[j].z_m), noise_covariance(np.asarray(arrived[j].position_m), x_pred, env.sensing))
+        (
+            np.asarray(arrived[j].z_m),
+            comm_noise.measurement_covariance_m2(
+                noise_covariance(np.asarray(arrived[j].position_m), x_pred, env.sensing), link_noise_m2(packets[j], env)
+            ),
+        )
         for j in connected
     ]
     posterior = info_filter.update(predicted, measurements)
     downlink = _controls(k, posterior, arrived, env)
     return BaseState(posterior, None), _estimate(k, posterior, connected), downlink
+
+
+def link_noise_m2(p: Packet, env: Environment) -> float:
+    """σ_c² of a received packet's content, from the SNR the receiver measured (0 for an exact packet)."""
+    return 0.0 if p.snr_db is None else env.channel.receiver.noise_variance_m2(p.snr_db)
 
 
 def _controls(k: int, posterior: InfoState, arrived: dict[int, Measurement], env: Environment) -> list[Packet]:

@@ -15,12 +15,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import msgspec
 import numpy as np
 
 from commnav_swarm.environment import Environment
 from commnav_swarm.keys import BASE, BROADCAST, CHANNEL, node_robot, robot_node
-from commnav_swarm.messages import Addressed, Inbox, LinkBatch, LinkDecision, Outbox, Tick
-from commnav_swarm.packet import Packet
+from commnav_swarm.messages import Addressed, Inbox, LinkBatch, LinkDecision, Measurement, Outbox, Tick
+from commnav_swarm.model import comm_noise
+from commnav_swarm.packet import Packet, node_code
 
 
 @dataclass(frozen=True)
@@ -99,7 +101,7 @@ def route_up(outboxes: list[Outbox], tick: Tick, env: Environment) -> Routed:
     to_base, held = [], {}
     for p, d in decisions:
         if d.delivered:
-            item = Addressed(peer=p.src, msg=p.msg)
+            item = received(p, d, env)
             (to_base.append(item) if p.dst == BASE else held.setdefault(p.dst, []).append(item))
     k = tick.step
     inbox = Inbox(step=k, sender=CHANNEL, phase="route_up", packets=tuple(to_base))
@@ -112,7 +114,7 @@ def route_down(outboxes: list[Outbox], tick: Tick, env: Environment, held: dict[
     box = {robot_node(j): list(held.get(robot_node(j), [])) for j in tick.robots}
     for p, d in decisions:
         if d.delivered and p.dst in box:
-            box[p.dst].append(Addressed(peer=p.src, msg=p.msg))
+            box[p.dst].append(received(p, d, env))
     k = tick.step
     inboxes = {
         dst: Inbox(step=k, sender=CHANNEL, phase="route_down", packets=tuple(items)) for dst, items in box.items()
@@ -126,15 +128,28 @@ def route_now(outbox: Outbox, tick: Tick, env: Environment) -> Routed:
     box: dict[str, list[Addressed]] = {}
     for p, d in decisions:
         if d.delivered:
-            box.setdefault(p.dst, []).append(Addressed(peer=p.src, msg=p.msg))
+            box.setdefault(p.dst, []).append(received(p, d, env))
     k = tick.step
     inboxes = {dst: Inbox(step=k, sender=CHANNEL, phase="realtime", packets=tuple(items)) for dst, items in box.items()}
     return Routed(_batch(k, "realtime", decisions), inboxes, {}, unroutable)
 
 
+def received(p: Packet, d: LinkDecision, env: Environment) -> Addressed:
+    """A delivered packet as its receiver gets it: exact from a threshold receiver; from a noise receiver with its
+    measurement content corrupted by the keyed draw of this link and step, and the SNR the receiver measured."""
+    variance_m2 = env.channel.receiver.noise_variance_m2(d.snr_db)
+    if variance_m2 == 0.0:
+        return Addressed(peer=p.src, msg=p.msg)
+    n = comm_noise.displacement_m(env.scenario.seed, node_code(p.src), node_code(p.dst), d.step, variance_m2)
+    msg = p.msg
+    if isinstance(msg, Measurement):
+        msg = msgspec.structs.replace(msg, z_m=(msg.z_m[0] + float(n[0]), msg.z_m[1] + float(n[1])))
+    return Addressed(peer=p.src, msg=msg, snr_db=d.snr_db)
+
+
 def inbox_packets(inbox: Inbox, me: str) -> list[Packet]:
     """An Inbox as the packets a role's step takes."""
-    return [Packet(a.peer, me, a.msg) for a in inbox.packets]
+    return [Packet(a.peer, me, a.msg, a.snr_db) for a in inbox.packets]
 
 
 def _batch(k: int, phase: str, decisions: list[tuple[Packet, LinkDecision]]) -> LinkBatch:
@@ -157,6 +172,6 @@ def _decision(p: Packet, k: int, mean_db: float, snr_db: float, threshold_db: fl
         kind=p.kind,
         mean_snr_db=float(mean_db),
         snr_db=float(snr_db),
-        threshold_db=threshold_db,
+        threshold_db=env.channel.receiver.floor_db(threshold_db),
         delivered=bool(env.channel.receiver.delivered(snr_db, threshold_db)),
     )
