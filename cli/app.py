@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import sys
 from pathlib import Path
 from typing import Annotated, Any
@@ -360,12 +361,25 @@ def secure_config(
     make_certs_in: Annotated[
         Path | None, typer.Option("--make-certs", help="Also create a development CA and certificates here.")
     ] = None,
+    router_san: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--router-san",
+            help="--make-certs: another name the router is reached by, e.g. IP:10.0.0.5 or DNS:base.lab (repeatable).",
+        ),
+    ] = None,
 ) -> None:
     """Write the secure profile: a TLS router with per-node access control, and each node's TLS configuration."""
     from commnav_swarm.security import make_certs, write_profile
 
+    names = router_san or []
+    bad = [n for n in names if not re.fullmatch(r"(IP|DNS):[A-Za-z0-9.:*-]+", n)]
+    if bad:
+        fail(f"--router-san {bad[0]!r}: expected IP:<address> or DNS:<name>")
+    if names and make_certs_in is None:
+        fail("--router-san names the router in certificates: use it with --make-certs")
     if make_certs_in is not None:
-        make_certs(make_certs_in, robots)
+        make_certs(make_certs_in, robots, ",".join(names))
     files = write_profile(out, certs_dir, [listen], swarm, robots)
     typer.echo(f"wrote {len(files)} configurations to {out} (certificates expected in {certs_dir})")
 

@@ -91,11 +91,24 @@ def _ip(*args: str) -> None:
 
 @dataclass
 class Host:
+    """One emulated machine: a namespace with its address, and the processes started in it (several robots may
+    share a host, as they share a real machine)."""
+
     name: str  # namespace
     address: str
     service: str
-    process: subprocess.Popen[bytes] | None = None
-    log: Path | None = None
+    processes: list[subprocess.Popen[bytes]] = field(default_factory=list)
+    logs: list[Path] = field(default_factory=list)
+
+    @property
+    def process(self) -> subprocess.Popen[bytes] | None:
+        """The first process started on this host."""
+        return self.processes[0] if self.processes else None
+
+    @property
+    def log(self) -> Path | None:
+        """The first process's output."""
+        return self.logs[0] if self.logs else None
 
 
 @dataclass
@@ -179,9 +192,10 @@ class NetnsDeployment:
             if var in env:  # per-host /tmp: the namespaces share this machine's file system
                 env[var] = str(self.workdir / f"{label}.health")
         program = shutil.which(argv0[0]) or argv0[0]
-        host.log = self.workdir / f"{label}.log"
-        with open(host.log, "wb") as log:
-            host.process = subprocess.Popen(
+        log_path = self.workdir / (f"{label}.log" if not host.processes else f"{label}-{len(host.processes)}.log")
+        host.logs.append(log_path)
+        with open(log_path, "wb") as log:
+            process = subprocess.Popen(
                 [
                     "ip",
                     "netns",
@@ -198,17 +212,44 @@ class NetnsDeployment:
                 stderr=subprocess.STDOUT,
                 stdin=subprocess.DEVNULL,
             )
+        host.processes.append(process)
         return host
+
+    def delay(self, label: str, one_way_ms: float) -> bool:
+        """Add ``one_way_ms`` of delay to everything host ``label`` sends (``tc netem``); False where the kernel
+        has no netem queueing discipline (the test then runs without it)."""
+        done = subprocess.run(
+            [
+                "ip",
+                "netns",
+                "exec",
+                self.hosts[label].name,
+                "tc",
+                "qdisc",
+                "add",
+                "dev",
+                "eth0",
+                "root",
+                "netem",
+                "delay",
+                f"{one_way_ms}ms",
+            ],
+            capture_output=True,
+            check=False,
+            timeout=30,
+        )
+        return done.returncode == 0
 
     def teardown(self) -> None:
         for h in self.hosts.values():
-            if h.process is not None and h.process.poll() is None:
-                h.process.terminate()
-                try:
-                    h.process.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    h.process.kill()
-                    h.process.wait()
+            for process in h.processes:
+                if process.poll() is None:
+                    process.terminate()
+                    try:
+                        process.wait(timeout=10)
+                    except subprocess.TimeoutExpired:
+                        process.kill()
+                        process.wait()
         for h in self.hosts.values():
             subprocess.run(["ip", "netns", "del", h.name], capture_output=True, check=False)
             shutil.rmtree(Path("/etc/netns") / h.name, ignore_errors=True)

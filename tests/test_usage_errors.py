@@ -148,3 +148,13 @@ def test_summary_has_the_new_accounting_keys() -> None:
     assert s["steps"] == s["steps_planned"] == 10
     assert s["connected_fraction"] == s["connected_fraction_alive"]  # nobody was lost
     assert s["rejected"] == {}  # an in-process run has no bus to reject anything from
+
+
+def test_secure_config_router_names_are_checked(tmp_path: Path) -> None:
+    bad = commnav(
+        "secure-config", "--out", str(tmp_path / "z"), "--make-certs", str(tmp_path / "c"), "--router-san", "10.0.0.5"
+    )
+    one_line_error(bad, mentions=("--router-san", "10.0.0.5"))
+    alone = commnav("secure-config", "--out", str(tmp_path / "z"), "--router-san", "IP:10.0.0.5")
+    one_line_error(alone, mentions=("--make-certs",))
+    assert not (tmp_path / "z").exists() and not (tmp_path / "c").exists()
