@@ -8,6 +8,8 @@ from typing import Annotated
 
 import typer
 
+from commnav_swarm.presets import SCENARIO_HELP
+
 channel_app = typer.Typer(help="Look at a scenario's channel: the SNR a robot would have, point by point.")
 
 
@@ -40,9 +42,7 @@ def _integer(text: str, option: str) -> int:
 OutOpt = Annotated[str | None, typer.Option("--out", metavar="FILE.csv", help="CSV to write (replaced if it exists).")]
 FromOpt = Annotated[str | None, typer.Option("--from", metavar="X,Y", help="Start of the line [m].")]
 ToOpt = Annotated[str | None, typer.Option("--to", metavar="X,Y", help="End of the line [m].")]
-ScenarioOpt = Annotated[
-    str, typer.Option("--scenario", "-s", metavar="S", help="Preset (fig3, fig4, fig7, fig8) or TOML path.")
-]
+ScenarioOpt = Annotated[str, typer.Option("--scenario", "-s", metavar="S", help=SCENARIO_HELP)]
 PointsOpt = Annotated[str, typer.Option("--points", metavar="N", help="Evenly spaced points, ends included (>= 2).")]
 RobotOpt = Annotated[str, typer.Option("--robot", metavar="J", help="The robot placed at each point (its link).")]
 StepOpt = Annotated[str, typer.Option("--step", metavar="K", help="Time step: t = K·dt_s (Doppler, per-packet).")]

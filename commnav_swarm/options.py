@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from commnav_swarm.errors import UsageError
+from commnav_swarm.presets import SCENARIO_HELP
 
 if TYPE_CHECKING:
     from commnav_swarm.bus.zenoh_bus import ZenohOptions
@@ -78,7 +79,7 @@ class SwarmOptions:
 
     scenario: str | Path = field(
         default="fig3",
-        metadata=flag("--scenario", "-s", help="Preset (fig3, fig4, fig7, fig8) or TOML path.", env="SCENARIO"),
+        metadata=flag("--scenario", "-s", help=SCENARIO_HELP, env="SCENARIO"),
     )
     overrides: tuple[str, ...] = field(
         default=(),

@@ -17,6 +17,7 @@ import msgspec
 
 from commnav_swarm import scenario as scenario_mod
 from commnav_swarm.environment import DISC_CLEARANCE_M, Environment, load_disc
+from commnav_swarm.presets import SWARM_PRESETS
 from commnav_swarm.scenario import RobotSpec, Scenario, ScenarioError
 
 
@@ -119,7 +120,7 @@ def with_robot_count(s: Scenario, n: int) -> Scenario:
     if len(robots) < n:
         raise ScenarioError(
             f"robots: the safe disc (radius {disc.radius_m:.1f} m) has room for only {len(robots)} "
-            f"robots of radius {radius} m, not {n}"
+            f"robots of radius {radius} m, not {n} (presets {', '.join(SWARM_PRESETS)} hold more robots)"
         )
     return scenario_mod.from_builtins(scenario_mod.to_builtins(msgspec.structs.replace(s, robots=tuple(robots))))
 

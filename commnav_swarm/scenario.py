@@ -24,12 +24,12 @@ import msgspec
 
 from commnav_swarm.errors import UsageError
 from commnav_swarm.model.channel import MULTIPATH_MODELS, RECEIVERS
+from commnav_swarm.presets import PRESETS
 
 PositiveFloat = Annotated[float, msgspec.Meta(gt=0.0)]
 NonNegativeFloat = Annotated[float, msgspec.Meta(ge=0.0)]
 Point = tuple[float, float]
 Matrix2 = tuple[tuple[float, float], tuple[float, float]]
-PRESETS = ("fig3", "fig4", "fig7", "fig8")
 DEFAULT_PRESET = "fig3"
 
 # Aliases for --set: one key that sets several fields at once.

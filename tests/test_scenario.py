@@ -6,11 +6,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from commnav_swarm import scenario
+from commnav_swarm.presets import PAPER_PRESETS, PRESETS, SWARM_PRESETS
 from commnav_swarm.runs import prepare
-from commnav_swarm.scenario import PRESETS, ScenarioError
+from commnav_swarm.scenario import ScenarioError
 
 
 @pytest.mark.parametrize("name", PRESETS)
@@ -21,7 +23,7 @@ def test_presets_load_and_build(name: str) -> None:
 
 
 def test_fig_presets_match_the_paper_cases() -> None:
-    fig3, fig4, fig7, fig8 = (scenario.load(n) for n in PRESETS)
+    fig3, fig4, fig7, fig8 = (scenario.load(n) for n in PAPER_PRESETS)
     assert fig3.mode == "centralized" and len(fig3.robots) == 4 and {r.radius_m for r in fig3.robots} == {2.0}
     assert fig3.channel.multipath == "none" and fig3.channel.knowledge == "exact"
     assert fig4.channel.rician_k_base == 2.0 and fig4.channel.multipath != "none"
@@ -121,3 +123,22 @@ def test_a_sweet_spot_ring_outside_the_safe_disc_is_rejected_unless_allowed() ->
     env = Environment.build(scenario.load("fig3", [*far, "navigation.partial_ring_ok=true"]))
     assert not env.holds_sweet_spot_ring
     assert Environment.build(scenario.load("fig3")).holds_sweet_spot_ring
+
+
+@pytest.mark.parametrize("name", SWARM_PRESETS)
+def test_swarm_presets_hold_their_robots_on_a_ring_inside_the_safe_disc(name: str) -> None:
+    """Every robot starts inside the sweet-spot ring (they spread outwards) and the ring fits the ring spacing the
+    collision range needs; the environment check (the ring inside the safe disc) passed to build it."""
+    s, env = prepare(name)
+    n = len(s.robots)
+    assert n == int(name.removeprefix("swarm"))
+    r_s = s.sensing.sweet_spot_radius_m
+    start = np.array([r.position_m for r in s.robots])
+    assert (np.linalg.norm(start - np.array(s.target.position_m), axis=1) < r_s).all()
+    assert 2 * np.pi * r_s / n > s.navigation.collision_range_m
+    assert env.holds_sweet_spot_ring
+
+
+def test_too_many_robots_for_a_figure_preset_names_the_swarm_presets() -> None:
+    with pytest.raises(ScenarioError, match="swarm64"):
+        prepare("fig3", robots=200)

@@ -7,7 +7,7 @@ import pytest
 
 from commnav_swarm import sim
 from commnav_swarm.history import summary
-from commnav_swarm.scenario import PRESETS
+from commnav_swarm.presets import PAPER_PRESETS, SWARM_PRESETS
 from tests.conftest import prepared
 
 
@@ -70,7 +70,7 @@ def test_no_collision_and_no_nan_over_a_few_seeds(preset: str) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("preset", PRESETS)
+@pytest.mark.parametrize("preset", PAPER_PRESETS)
 def test_no_collision_and_no_nan_over_200_seeds(preset: str) -> None:
     for seed in range(200):
         scn, env = prepared(preset, f"seed={seed}", "steps=100")
@@ -92,3 +92,13 @@ def test_noisy_map_connectivity_rises_with_k_factor() -> None:
         ]
         means.append(float(np.mean(fractions)))
     assert means[0] < means[1] < means[2], means
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset", SWARM_PRESETS)
+def test_swarm_presets_converge(preset: str) -> None:
+    """64 and 128 robots reach the sweet-spot ring and stay there, every robot connected, no collision."""
+    scn, env = prepared(preset)
+    s = summary(sim.run(scn, env))
+    assert s["convergence_step"] is not None and s["convergence_step"] < 0.8 * scn.steps
+    assert s["min_clearance_m"] > 0 and min(s["connected_fraction"]) == 1.0
