@@ -2,6 +2,13 @@
 
 Every node builds its Environment from the same scenario and seed, and the construction is deterministic, so all
 processes agree on the true channel, the believed map and the safe disc (q_0, r_c) without exchanging them.
+
+**Setup cache.** The believed map and the safe disc are pure functions of their inputs, and in a sweep most runs
+share those inputs (a Rician-K sweep of fig4 changes neither: the seed only enters through the shadowing field and,
+when the base knows the true channel, the multipath map). So both are memoised per process, keyed by the content of
+what they are computed from (:func:`_believed_map_key`, :func:`_disc_key`) — never by the scenario's name or seed —
+so a cached value is bit for bit the value a fresh computation gives. ``COMMNAV_SETUP_CACHE=off`` in the environment
+turns the cache off (the bench measures the per-run path that way).
 """
 
 from __future__ import annotations
@@ -10,7 +17,9 @@ import dataclasses
 import hashlib
 import json
 import math
-from collections.abc import Mapping
+import os
+from collections import OrderedDict
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -33,6 +42,58 @@ from commnav_swarm.scenario import Scenario, ScenarioError
 DISC_CLEARANCE_M = 0.5
 """Gap kept between the safe disc's edge and the robots, the target start and straddled obstacles."""
 
+SETUP_CACHE_ENV = "COMMNAV_SETUP_CACHE"
+"""Environment variable: ``off`` turns the setup cache off (module docstring)."""
+SETUP_CACHE_SIZE = 16
+"""Entries kept per cached quantity (each map is ~0.5 MB at the presets' 0.5 m grid over a 60 m workspace)."""
+
+_setup_cache: OrderedDict[tuple, Any] = OrderedDict()
+
+
+def _cached(key: tuple, compute: Callable[[], Any]) -> Any:
+    """``compute()``, memoised under ``key`` (least recently used out first) unless the cache is off."""
+    if os.environ.get(SETUP_CACHE_ENV, "").lower() == "off":
+        return compute()
+    if key in _setup_cache:
+        _setup_cache.move_to_end(key)
+        return _setup_cache[key]
+    value = compute()
+    _setup_cache[key] = value
+    while len(_setup_cache) > 2 * SETUP_CACHE_SIZE:
+        _setup_cache.popitem(last=False)
+    return value
+
+
+def _content(*arrays: np.ndarray | None) -> bytes:
+    """A digest of arrays' shapes, dtypes and bytes: the part of a cache key that stands for array inputs."""
+    h = hashlib.blake2b(digest_size=16)
+    for a in arrays:
+        if a is None:
+            h.update(b"none")
+            continue
+        a = np.ascontiguousarray(a)
+        h.update(f"{a.dtype.str}{a.shape}".encode())
+        h.update(a.tobytes())
+    return h.digest()
+
+
+def _believed_map_key(channel: ChannelModel) -> tuple:
+    """What :meth:`ChannelModel.believed_map_db` depends on: the channel's parameters (which hold the geometry) and
+    its seeded fields — the shadowing field, and the multipath map when the base knows the true channel."""
+    multipath = channel.multipath_db if channel.params.knowledge == "exact" else None
+    return ("believed_map_db", channel.params, _content(channel.shadowing_db, multipath))
+
+
+def believed_map_db(channel: ChannelModel) -> np.ndarray:
+    """The channel's believed map (read-only), from the setup cache (module docstring)."""
+
+    def compute() -> np.ndarray:
+        out = channel.believed_map_db()
+        out.flags.writeable = False
+        return out
+
+    return _cached(_believed_map_key(channel), compute)
+
 
 @dataclass(frozen=True)
 class Environment:
@@ -50,7 +111,7 @@ class Environment:
         nodes through :func:`save_disc` / :func:`load_disc`), which saves each process the distance transform.
         """
         channel = ChannelModel(channel_params(s), s.seed)
-        believed = channel.believed_map_db()
+        believed = believed_map_db(channel)
         threshold = s.channel.base_threshold_db
         safe = believed > threshold
         _require_safe_start(s, channel, believed, threshold)
@@ -64,14 +125,15 @@ class Environment:
         # the sweet spot does too: the disc must hold every robot and the sweet-spot ring (r_s plus a robot's radius)
         # around every point of the target's path. Only navigation.partial_ring_ok allows a disc that holds the
         # path itself but cuts the ring (then reported as such in the summary).
-        path = ring_extremes_m(target_path_m(s))
+        path_m = target_path_m(s)
+        path = ring_extremes_m(path_m)
         ring_m = ring_radius_m(s)
         centers = np.vstack([robots, path])
         with_ring = (centers, np.append(radii, np.full(len(path), ring_m)))
         path_only = (centers, np.append(radii, np.zeros(len(path))))
 
         def find(alternatives: list[tuple[np.ndarray, np.ndarray]]) -> SafeDisc:
-            return safe_disc(
+            args = (
                 channel.grid.points_m,
                 channel.grid.resolution_m,
                 safe,
@@ -81,6 +143,10 @@ class Environment:
                 alternatives,
                 DISC_CLEARANCE_M,
             )
+            found = _cached(_disc_key(*args), lambda: _find_disc(*args))
+            if isinstance(found, NoSafeDiscError):
+                raise NoSafeDiscError(str(found))
+            return found
 
         try:
             disc = find([with_ring, path_only] if s.navigation.partial_ring_ok else [with_ring])
@@ -101,6 +167,7 @@ class Environment:
                 "or set navigation.partial_ring_ok = true to plan with a disc that cuts the ring"
             ) from None
         env = cls(s, channel, disc)
+        env.__dict__["target_path_m"] = path_m  # the cached property's value, computed once above
         env._require_trajectory_in_disc()
         return env
 
@@ -195,6 +262,30 @@ class Environment:
                 f"disc (centre {self.disc.center_m}, radius {self.disc.radius_m:.1f} m); set "
                 "navigation.partial_ring_ok = true to allow it"
             )
+
+
+def _disc_key(
+    grid_points_m: np.ndarray,
+    resolution_m: float,
+    safe_mask: np.ndarray,
+    workspace_radius_m: float,
+    obstacle_centers_m: np.ndarray,
+    obstacle_radii_m: np.ndarray,
+    required: list[tuple[np.ndarray, np.ndarray]],
+    clearance_m: float,
+) -> tuple:
+    """Every input of :func:`~commnav_swarm.model.workspace.safe_disc`, by content."""
+    arrays = [grid_points_m, safe_mask, obstacle_centers_m, obstacle_radii_m]
+    arrays += [np.asarray(a, dtype=float) for pair in required for a in pair]
+    return ("safe_disc", resolution_m, workspace_radius_m, clearance_m, len(required), _content(*arrays))
+
+
+def _find_disc(*args: Any) -> SafeDisc | NoSafeDiscError:
+    """:func:`~commnav_swarm.model.workspace.safe_disc`, with "no disc" returned (so it is cached too) not raised."""
+    try:
+        return safe_disc(*args)
+    except NoSafeDiscError as exc:
+        return exc
 
 
 def target_motion(s: Scenario) -> TargetMotion:
