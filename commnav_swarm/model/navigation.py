@@ -38,6 +38,7 @@ robot the base has lost, a neighbour whose beacon dropped).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -79,8 +80,18 @@ class NavWorld:
         """Obstacle centres with the disc centre appended, (M'+1, 2): the static factors of β in one array."""
         return self._static_centers
 
+    @property
+    def obstacle_discs(self) -> tuple[tuple[float, float, float], ...]:
+        """(x, y, radius) of every obstacle as plain floats, for the per-robot checks."""
+        return self._obstacle_discs
+
     def __post_init__(self) -> None:
         object.__setattr__(self, "_static_centers", np.vstack([self.obstacle_centers_m, self.disc_center_m]))
+        discs = zip(
+            np.reshape(self.obstacle_centers_m, (-1, 2)).tolist(), np.ravel(self.obstacle_radii_m).tolist(), strict=True
+        )
+        object.__setattr__(self, "_obstacle_discs", tuple((x, y, r) for (x, y), r in discs))
+        object.__setattr__(self, "_disc_center", tuple(float(v) for v in np.ravel(self.disc_center_m)))
 
 
 @dataclass(frozen=True, slots=True)
@@ -138,6 +149,13 @@ def terms(
     n = q.shape[0]
     selves = np.asarray(selves, dtype=np.intp)
     pairs = np.asarray(pairs, dtype=np.intp).reshape(-1, 2)
+    if 0 < selves.size <= FLOAT_PATH_MAX_SELVES and len(pairs) <= FLOAT_PATH_MAX_PAIRS:
+        statics = selves.size * (len(world.obstacle_discs) + 1)
+        if statics <= _PAIRWISE_BLOCK:
+            try:
+                return _terms_floats(q, r, target_m, selves.tolist(), pairs.tolist(), p, world, gradients)
+            except CollisionError:
+                pass  # the array form below raises it with its description
     grad_J = np.zeros((n, 2))
     grad_lb = np.zeros((n, 2))
     qs = q[selves]
@@ -194,6 +212,144 @@ def terms(
                 v = w * rel_axis
                 out[:, axis] += np.bincount(pi, v, minlength=n) - np.bincount(pj, v, minlength=n)
     return NavTerms(J, log_beta, grad_J, grad_lb)
+
+
+FLOAT_PATH_MAX_SELVES = 12
+FLOAT_PATH_MAX_PAIRS = 66
+"""Up to these many selves and pairs (N = 12 centralized) :func:`terms` computes on plain floats, where NumPy's
+fixed cost per call dominates (N = 4: ~4× faster); above, on arrays. Both forms perform the same floating-point
+operations in the same order — each sum as NumPy's pairwise summation orders it (:func:`_pairwise_sum`), the dot
+product as BLAS does below 16 terms — so they return the same bits and the digests do not depend on the form
+(``tests/test_fast_path.py`` compares them bit for bit)."""
+_PAIRWISE_BLOCK = 128
+"""NumPy's pairwise-summation block: sums of at most this many terms are one block of eight accumulators."""
+
+
+def _pairwise_sum(values: list[float]) -> float:
+    """Σ values in NumPy's order for a contiguous float64 array of ≤ 128 terms (``ndarray.sum``: sequential below
+    eight terms, else eight interleaved accumulators combined as a tree, then the rest in order)."""
+    n = len(values)
+    if n < 8:
+        total = 0.0
+        for v in values:
+            total += v
+        return total
+    acc = values[:8]
+    i = 8
+    end = n - n % 8
+    while i < end:
+        for j in range(8):
+            acc[j] += values[i + j]
+        i += 8
+    total = ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]))
+    for v in values[i:]:
+        total += v
+    return total
+
+
+def _terms_floats(
+    q: np.ndarray,
+    r: np.ndarray,
+    target_m: np.ndarray,
+    selves: list[int],
+    pairs: list[list[int]],
+    p: NavParams,
+    world: NavWorld,
+    gradients: bool,
+) -> NavTerms:
+    """:func:`terms` on plain floats, operation for operation (see :data:`FLOAT_PATH_MAX_SELVES`); raises a bare
+    CollisionError (the caller describes it)."""
+    n = q.shape[0]
+    ql = q.tolist()
+    rl = r.tolist()
+    tx, ty = (float(v) for v in np.ravel(target_m))
+    r_s = p.sweet_spot_radius_m
+    gJ = [[0.0, 0.0] for _ in range(n)]
+    gL = [[0.0, 0.0] for _ in range(n)]
+    J = 0.0
+    for a in selves:
+        dx, dy = ql[a][0] - tx, ql[a][1] - ty
+        dist = math.sqrt(dx * dx + dy * dy)
+        err = dist - r_s
+        J += err * err
+        if gradients:
+            scale = 2.0 * err / (dist if dist > 0.0 else math.inf)
+            gJ[a] = [scale * dx, scale * dy]
+
+    obstacles = world.obstacle_discs
+    cx0, cy0 = world._disc_center
+    r_c = world.disc_radius_m
+    logs: list[float] = []  # log arguments: the static factors, then the pairs
+    rel_static: list[tuple[int, list[tuple[float, float, float]]]] = []
+    for a in selves:
+        qx, qy = ql[a]
+        ra = rl[a]
+        rows = []
+        for ox, oy, ro in obstacles:
+            rx, ry = qx - ox, qy - oy
+            rho = ra + ro
+            diff = (rx * rx + ry * ry) - rho * rho
+            if not diff > 0.0:
+                raise CollisionError
+            logs.append(diff)
+            rows.append((rx, ry, diff))
+        rx, ry = qx - cx0, qy - cy0
+        rho = r_c - ra
+        diff = (rx * rx + ry * ry) - rho * rho
+        if not -diff > 0.0 or not rho > 0.0:
+            raise CollisionError
+        logs.append(-diff)
+        rows.append((rx, ry, diff))
+        rel_static.append((a, rows))
+    n_static = len(logs)
+    pair_rel = []
+    for i, j in pairs:
+        rx = ql[i][0] - ql[j][0]
+        ry = ql[i][1] - ql[j][1]
+        d2 = rx * rx + ry * ry
+        rsum = rl[i] + rl[j]
+        beta = d2 - rsum * rsum
+        if not beta > 0.0:
+            raise CollisionError
+        logs.append(beta)
+        pair_rel.append((i, j, rx, ry, d2, beta))
+    log_values = np.log(logs).tolist()  # one NumPy call: the same logarithm as the array form
+    log_beta = _pairwise_sum(log_values[:n_static])
+    if gradients:
+        for a, rows in rel_static:
+            sx = sy = 0.0
+            for rx, ry, diff in rows:
+                sx += rx / diff
+                sy += ry / diff
+            gL[a] = [2.0 * sx, 2.0 * sy]
+    if pair_rel:
+        log_beta += _pairwise_sum(log_values[n_static:])
+        d_c = p.collision_range_m
+        shorts = []
+        dps = []
+        for _, _, _, _, d2, _ in pair_rel:
+            dp = math.sqrt(d2)
+            dps.append(dp)
+            shorts.append(max(d_c - dp, 0.0))
+        J += p.a * _pairwise_sum([s * s * s for s in shorts])
+        if not gradients:
+            return NavTerms(J, log_beta, np.array(gJ), np.array(gL))
+        # ∇ log β_ij and ∇g_ij per pair, accumulated per robot in pair order as np.bincount does, then added.
+        a3 = -3.0 * p.a
+        for out, weights in (
+            (gL, [2.0 / beta for *_, beta in pair_rel]),
+            (gJ, [a3 * s * s / dp for s, dp in zip(shorts, dps, strict=True)]),
+        ):
+            for axis in (0, 1):
+                plus = [0.0] * n
+                minus = [0.0] * n
+                for (i, j, rx, ry, _, _), w in zip(pair_rel, weights, strict=True):
+                    v = w * (rx if axis == 0 else ry)
+                    plus[i] += v
+                    minus[j] += v
+                for k in range(n):
+                    out[k][axis] += plus[k] - minus[k]
+    return NavTerms(J, log_beta, np.array(gJ), np.array(gL))
 
 
 def _describe_static_collision(selves: np.ndarray, diff: np.ndarray) -> str:
@@ -291,33 +447,35 @@ def proximity_ok(
     """Would every robot's shield leave its step unchanged against the bodies the planner knows (``known``, and
     the obstacles and edge of ``world``)?
 
-    A vectorised pre-test skips the exact check where no body is near enough for the shield to bind: it can only
-    shorten a step of length L towards a body closer than margin + L / share, or towards the disc edge closer than
-    margin + L / share (shares from :mod:`~commnav_swarm.model.motion`)."""
-    lengths = np.sqrt((u * u).sum(axis=1))
-    reach = SAFETY_MARGIN_M + lengths / min(ROBOT_GAP_SHARE, STATIC_GAP_SHARE) + 1e-9
-    centers = world.obstacle_centers_m
-    for row, i in enumerate(robots):
-        if lengths[row] == 0.0:
+    A pre-test skips the exact check where no body is near enough for the shield to bind: it can only shorten a
+    step of length L towards a body closer than margin + L / share, or towards the disc edge closer than
+    margin + L / share (shares from :mod:`~commnav_swarm.model.motion`). Plain floats: a robot sees a handful of
+    bodies, where NumPy's fixed cost per call would dominate."""
+    ql = np.asarray(q, dtype=float).tolist()
+    rl = np.asarray(radii, dtype=float).tolist()
+    known_l = np.asarray(known, dtype=np.intp).ravel().tolist()
+    statics = list(world.obstacle_discs)
+    cx0, cy0 = world._disc_center
+    share = min(ROBOT_GAP_SHARE, STATIC_GAP_SHARE)
+    for (ux, uy), i in zip(np.asarray(u, dtype=float).tolist(), np.asarray(robots).ravel().tolist(), strict=True):
+        length = math.sqrt(ux * ux + uy * uy)
+        if length == 0.0:
             continue
-        others = known[known != i]
-        gaps = [np.sqrt(((q[others] - q[i]) ** 2).sum(axis=1)) - radii[others] - radii[i]]
-        if len(centers):
-            gaps.append(np.sqrt(((centers - q[i]) ** 2).sum(axis=1)) - world.obstacle_radii_m - radii[i])
-        gaps.append(np.array([world.disc_radius_m - radii[i] - float(np.linalg.norm(q[i] - world.disc_center_m))]))
-        if float(np.concatenate(gaps).min()) > reach[row]:
-            continue
-        step = (float(u[row, 0]), float(u[row, 1]))
-        taken = shielded_step(
-            (float(q[i, 0]), float(q[i, 1])),
-            float(radii[i]),
-            step,
-            [(float(q[j, 0]), float(q[j, 1]), float(radii[j])) for j in others],
-            [(float(c[0]), float(c[1]), float(r)) for c, r in zip(centers, world.obstacle_radii_m, strict=True)],
-            (float(world.disc_center_m[0]), float(world.disc_center_m[1])),
-            world.disc_radius_m,
-        )
-        if taken != step:
+        reach = SAFETY_MARGIN_M + length / share + 1e-9
+        qx, qy = ql[i]
+        ri = rl[i]
+        others = [(ql[j][0], ql[j][1], rl[j]) for j in known_l if j != i]
+        # "not gap > reach" (not "gap <= reach"): an unknown (NaN) gap takes the exact check.
+        near = not world.disc_radius_m - ri - math.hypot(qx - cx0, qy - cy0) > reach
+        if not near:
+            for ox, oy, ro in others + statics:
+                if not math.hypot(ox - qx, oy - qy) - ro - ri > reach:
+                    near = True
+                    break
+        if near and shielded_step((qx, qy), ri, (ux, uy), others, statics, (cx0, cy0), world.disc_radius_m) != (
+            ux,
+            uy,
+        ):
             return False
     return True
 
