@@ -212,6 +212,26 @@ class Environment:
         return np.array([o.radius_m for o in self.scenario.obstacles], dtype=float)
 
     @cached_property
+    def observation_constants(self) -> Mapping[str, np.ndarray]:
+        """Read-only arrays every :class:`~commnav_swarm.control.observation.Observation` of this run shares (robot
+        radii, the base, the safe disc's centre, the obstacles), built once instead of copied per call."""
+
+        def frozen(a: Any) -> np.ndarray:
+            out = np.array(a, dtype=float)
+            out.flags.writeable = False
+            return out
+
+        return MappingProxyType(
+            {
+                "radii_m": frozen(self.robot_radii_m),
+                "base_m": frozen(self.scenario.base.position_m),
+                "safe_disc_center_m": frozen(self.disc.center_m),
+                "obstacle_centers_m": frozen(self.obstacle_centers_m),
+                "obstacle_radii_m": frozen(self.obstacle_radii_m),
+            }
+        )
+
+    @cached_property
     def controller(self) -> Controller:
         """The scenario's controller, loaded once per process (:mod:`commnav_swarm.control`)."""
         return load_controller(self.scenario.controller)

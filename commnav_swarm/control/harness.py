@@ -36,13 +36,15 @@ def observe(
     """The Observation of a caller that knows ``positions_m`` (robot → q_j[k]) and estimates the target as
     ``estimate``; ``radii_m`` overrides the scenario's radii (a robot takes its neighbours' from their beacons)."""
     s = env.scenario
-    n = len(s.robots)
-    q = np.full((n, 2), np.nan)
-    radii = env.robot_radii_m.copy()
+    const = env.observation_constants
+    rows: list = [_UNKNOWN] * len(s.robots)
     for j, p in positions_m.items():
-        q[j] = p
-    for j, r in (radii_m or {}).items():
-        radii[j] = r
+        rows[j] = p
+    radii = const["radii_m"]
+    if radii_m:
+        radii = radii.copy()
+        for j, r in radii_m.items():
+            radii[j] = r
     return Observation(
         step=step,
         dt_s=s.dt_s,
@@ -50,23 +52,27 @@ def observe(
         controlled=tuple(int(j) for j in controlled),
         known=tuple(sorted(positions_m)),
         connected=tuple(connected),
-        positions_m=q,
+        positions_m=np.array(rows, dtype=float),
         radii_m=radii,
         target_estimate_m=np.array(estimate.mean_m),
         target_covariance_m2=np.array(estimate.cov_m2),
         sweet_spot_radius_m=s.sensing.sweet_spot_radius_m,
         max_step_m=s.navigation.max_step_m,
-        base_m=np.array(s.base.position_m, dtype=float),
-        safe_disc_center_m=np.array(env.disc.center_m),
+        base_m=const["base_m"],
+        safe_disc_center_m=const["safe_disc_center_m"],
         safe_disc_radius_m=env.disc.radius_m,
         safe_disc_obstacles=env.disc.obstacles_inside,
         workspace_radius_m=s.workspace.radius_m,
-        obstacle_centers_m=env.obstacle_centers_m.copy(),
-        obstacle_radii_m=env.obstacle_radii_m.copy(),
+        obstacle_centers_m=const["obstacle_centers_m"],
+        obstacle_radii_m=const["obstacle_radii_m"],
         base_threshold_db=s.channel.base_threshold_db,
         believed_snr_db=env.channel.believed_snr_bilinear_db,
         params=env.controller_params,
     )
+
+
+_UNKNOWN = (float("nan"), float("nan"))
+"""The position row of a robot the caller does not know."""
 
 
 def plan(env: Environment, obs: Observation) -> np.ndarray | None:

@@ -13,6 +13,8 @@ may override.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from commnav_swarm.control.observation import Observation
@@ -21,7 +23,7 @@ from commnav_swarm.model import navigation as nav
 
 def nav_params(obs: Observation) -> nav.NavParams:
     p = obs.params
-    return nav.NavParams(
+    return _nav_params(
         float(p["kappa"]),
         float(p["a"]),
         float(p["collision_range_m"]),
@@ -31,22 +33,44 @@ def nav_params(obs: Observation) -> nav.NavParams:
     )
 
 
+_nav_params = lru_cache(maxsize=64)(nav.NavParams)
+"""NavParams are frozen values: one object per distinct set of parameters (a run asks every step)."""
+
+
 def safe_disc_world(obs: Observation) -> nav.NavWorld:
     """The M' obstacles wholly inside the safe disc, and the disc (Eq. 12–13)."""
-    inside = list(obs.safe_disc_obstacles)
-    return nav.NavWorld(
-        obs.obstacle_centers_m[inside].reshape(-1, 2),
-        obs.obstacle_radii_m[inside],
-        obs.safe_disc_center_m,
+    return _world(
+        obs.obstacle_centers_m.tobytes(),
+        obs.obstacle_radii_m.tobytes(),
+        obs.safe_disc_obstacles,
+        tuple(obs.safe_disc_center_m.tolist()),
         obs.safe_disc_radius_m,
     )
 
 
 def workspace_world(obs: Observation) -> nav.NavWorld:
     """Every obstacle and the workspace edge: the geometry without the communication constraint."""
-    return nav.NavWorld(
-        obs.obstacle_centers_m.reshape(-1, 2), obs.obstacle_radii_m, np.zeros(2), obs.workspace_radius_m
+    every = tuple(range(len(obs.obstacle_radii_m)))
+    return _world(
+        obs.obstacle_centers_m.tobytes(), obs.obstacle_radii_m.tobytes(), every, (0.0, 0.0), obs.workspace_radius_m
     )
+
+
+@lru_cache(maxsize=64)
+def _world(
+    centers: bytes, radii: bytes, inside: tuple[int, ...], disc_center_m: tuple[float, float], disc_radius_m: float
+) -> nav.NavWorld:
+    """The NavWorld of the obstacles ``inside`` (by index; the obstacles' arrays as bytes) and a disc: a pure
+    function of its arguments, built once per distinct geometry instead of every step."""
+    idx = list(inside)
+    arrays = (
+        np.frombuffer(centers, dtype=float).reshape(-1, 2)[idx].reshape(-1, 2),
+        np.frombuffer(radii, dtype=float)[idx],
+        np.array(disc_center_m, dtype=float),
+    )
+    for a in arrays:
+        a.flags.writeable = False  # shared by every call with this geometry
+    return nav.NavWorld(*arrays, disc_radius_m)
 
 
 class PaperNavigationFunction:

@@ -48,5 +48,5 @@ class Observation:
         for name in ("positions_m", "radii_m", "target_estimate_m", "target_covariance_m2", "base_m",
                      "safe_disc_center_m", "obstacle_centers_m", "obstacle_radii_m"):  # fmt: skip
             value = getattr(self, name)
-            if isinstance(value, np.ndarray):
+            if isinstance(value, np.ndarray) and value.flags.writeable:
                 value.flags.writeable = False

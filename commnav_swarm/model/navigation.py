@@ -420,15 +420,18 @@ def safe_step(
     positions of the robots in ``selves`` and ``pairs`` only, and checks the step against those and ``world``.
     """
     robots = np.asarray(robots, dtype=np.intp)
-    u = controls(t, robots, p)
     start = merit(t, p.kappa)
     if not np.isfinite(start):  # J = 0: already at a minimum, nothing decreases φ
-        return SafeStep(np.zeros_like(u), 0)
+        return SafeStep(np.zeros((robots.size, 2)), 0)
+    # u = −μ₀ d saturated (:func:`controls`), on plain floats: the same operations as on the arrays.
+    d = descent_direction(t, p.kappa)[robots].tolist()
+    u = [_saturated(-p.gain * dx, -p.gain * dy, p.max_step_m) for dx, dy in d]
     pairs = np.asarray(pairs, dtype=np.intp).reshape(-1, 2)
-    known = np.unique(np.concatenate([np.asarray(selves, dtype=np.intp), pairs.ravel()]))
+    known = sorted({*np.asarray(selves, dtype=np.intp).tolist(), *pairs.ravel().tolist()})
     q = np.asarray(q_m, dtype=float)
+    rows = robots.tolist()
     for halvings in range(MAX_HALVINGS + 1):
-        if proximity_ok(q, radii_m, u, robots, known, world):
+        if proximity_ok(q, radii_m, u, rows, known, world):
             moved = q.copy()
             moved[robots] += u
             try:
@@ -436,9 +439,15 @@ def safe_step(
             except CollisionError:
                 after = np.inf
             if after < start:
-                return SafeStep(u, halvings)
-        u = 0.5 * u
-    return SafeStep(np.zeros_like(u), MAX_HALVINGS + 1)
+                return SafeStep(np.array(u, dtype=float).reshape(-1, 2), halvings)
+        u = [(0.5 * ux, 0.5 * uy) for ux, uy in u]
+    return SafeStep(np.zeros((robots.size, 2)), MAX_HALVINGS + 1)
+
+
+def _saturated(ux: float, uy: float, max_len_m: float) -> tuple[float, float]:
+    """One row of :func:`saturate` on plain floats (the same operations)."""
+    scale = min(1.0, max_len_m / max(math.sqrt(ux * ux + uy * uy), 1e-300))
+    return (ux * scale, uy * scale)
 
 
 def proximity_ok(
