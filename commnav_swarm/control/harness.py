@@ -95,7 +95,7 @@ def plan(env: Environment, obs: Observation) -> np.ndarray | None:
         raise ControllerError(f"controller {name!r} returned shape {u.shape}, expected {expected}")
     if not np.isfinite(u).all():
         raise ControllerError(f"controller {name!r} returned a step that is not finite: {u.tolist()}")
-    u = nav.saturate(u, obs.max_step_m)
+    u = np.array([nav.saturated(ux, uy, obs.max_step_m) for ux, uy in u.tolist()], dtype=float).reshape(-1, 2)
     world = env.shield_world
     known = np.asarray(obs.known, dtype=np.intp)
     q = np.asarray(obs.positions_m)

@@ -120,8 +120,8 @@ def _upper_pairs(n: int) -> np.ndarray:
 
 def star_pairs(robot: int, neighbours: np.ndarray) -> np.ndarray:
     """Pairs (robot, i) for i in the neighbour set: the pair set of Eq. 18."""
-    nb = np.asarray(neighbours, dtype=np.intp)
-    return np.stack([np.full(nb.size, robot, dtype=np.intp), nb], axis=1)
+    nb = np.asarray(neighbours, dtype=np.intp).ravel().tolist()
+    return np.array([(robot, i) for i in nb], dtype=np.intp).reshape(-1, 2)
 
 
 def terms(
@@ -304,8 +304,9 @@ def _terms_floats(
     n_static = len(logs)
     pair_rel = []
     for i, j in pairs:
-        rx = ql[i][0] - ql[j][0]
-        ry = ql[i][1] - ql[j][1]
+        qi, qj = ql[i], ql[j]
+        rx = qi[0] - qj[0]
+        ry = qi[1] - qj[1]
         d2 = rx * rx + ry * ry
         rsum = rl[i] + rl[j]
         beta = d2 - rsum * rsum
@@ -325,30 +326,43 @@ def _terms_floats(
     if pair_rel:
         log_beta += _pairwise_sum(log_values[n_static:])
         d_c = p.collision_range_m
-        shorts = []
-        dps = []
-        for _, _, _, _, d2, _ in pair_rel:
-            dp = math.sqrt(d2)
-            dps.append(dp)
-            shorts.append(max(d_c - dp, 0.0))
-        J += p.a * _pairwise_sum([s * s * s for s in shorts])
-        if not gradients:
-            return NavTerms(J, log_beta, np.array(gJ), np.array(gL))
-        # ∇ log β_ij and ∇g_ij per pair, accumulated per robot in pair order as np.bincount does, then added.
-        a3 = -3.0 * p.a
-        for out, weights in (
-            (gL, [2.0 / beta for *_, beta in pair_rel]),
-            (gJ, [a3 * s * s / dp for s, dp in zip(shorts, dps, strict=True)]),
-        ):
-            for axis in (0, 1):
-                plus = [0.0] * n
-                minus = [0.0] * n
-                for (i, j, rx, ry, _, _), w in zip(pair_rel, weights, strict=True):
-                    v = w * (rx if axis == 0 else ry)
-                    plus[i] += v
-                    minus[j] += v
-                for k in range(n):
-                    out[k][axis] += plus[k] - minus[k]
+        cubes = []
+        if gradients:
+            a3 = -3.0 * p.a
+            # Per pair: ∇ log β_ij = 2 (q_i − q_j)/β_ij and ∇g_ij = g'(r)(q_i − q_j)/r, summed per robot in pair order
+            # into what is added to i and what is subtracted from j (as np.bincount does), then applied.
+            add_l = [[0.0, 0.0] for _ in range(n)]
+            sub_l = [[0.0, 0.0] for _ in range(n)]
+            add_j = [[0.0, 0.0] for _ in range(n)]
+            sub_j = [[0.0, 0.0] for _ in range(n)]
+            for i, j, rx, ry, d2, beta in pair_rel:
+                dp = math.sqrt(d2)
+                short = max(d_c - dp, 0.0)
+                cubes.append(short * short * short)
+                w = 2.0 / beta
+                vx, vy = w * rx, w * ry
+                add_l[i][0] += vx
+                add_l[i][1] += vy
+                sub_l[j][0] += vx
+                sub_l[j][1] += vy
+                w = a3 * short * short / dp
+                vx, vy = w * rx, w * ry
+                add_j[i][0] += vx
+                add_j[i][1] += vy
+                sub_j[j][0] += vx
+                sub_j[j][1] += vy
+            for k in range(n):
+                gk, ak, sk = gL[k], add_l[k], sub_l[k]
+                gk[0] += ak[0] - sk[0]
+                gk[1] += ak[1] - sk[1]
+                gk, ak, sk = gJ[k], add_j[k], sub_j[k]
+                gk[0] += ak[0] - sk[0]
+                gk[1] += ak[1] - sk[1]
+        else:
+            for *_, d2, _ in pair_rel:
+                short = max(d_c - math.sqrt(d2), 0.0)
+                cubes.append(short * short * short)
+        J += p.a * _pairwise_sum(cubes)
     return NavTerms(J, log_beta, np.array(gJ), np.array(gL))
 
 
@@ -421,11 +435,11 @@ def safe_step(
     """
     robots = np.asarray(robots, dtype=np.intp)
     start = merit(t, p.kappa)
-    if not np.isfinite(start):  # J = 0: already at a minimum, nothing decreases φ
+    if not math.isfinite(start):  # J = 0: already at a minimum, nothing decreases φ
         return SafeStep(np.zeros((robots.size, 2)), 0)
     # u = −μ₀ d saturated (:func:`controls`), on plain floats: the same operations as on the arrays.
     d = descent_direction(t, p.kappa)[robots].tolist()
-    u = [_saturated(-p.gain * dx, -p.gain * dy, p.max_step_m) for dx, dy in d]
+    u = [saturated(-p.gain * dx, -p.gain * dy, p.max_step_m) for dx, dy in d]
     pairs = np.asarray(pairs, dtype=np.intp).reshape(-1, 2)
     known = sorted({*np.asarray(selves, dtype=np.intp).tolist(), *pairs.ravel().tolist()})
     q = np.asarray(q_m, dtype=float)
@@ -444,8 +458,8 @@ def safe_step(
     return SafeStep(np.zeros((robots.size, 2)), MAX_HALVINGS + 1)
 
 
-def _saturated(ux: float, uy: float, max_len_m: float) -> tuple[float, float]:
-    """One row of :func:`saturate` on plain floats (the same operations)."""
+def saturated(ux: float, uy: float, max_len_m: float) -> tuple[float, float]:
+    """One row ``(ux, uy)`` of :func:`saturate` on plain floats (the same operations, so the same bits)."""
     scale = min(1.0, max_len_m / max(math.sqrt(ux * ux + uy * uy), 1e-300))
     return (ux * scale, uy * scale)
 
