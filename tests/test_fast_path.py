@@ -1,0 +1,165 @@
+"""The fast path is the same model: plain-float navigation terms equal the array form bit for bit, the setup cache
+returns what a fresh computation does, and a run inside a sweep has the digest of the same run alone."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from commnav_swarm import environment
+from commnav_swarm.analysis.sweep import SweepSpec, point_overrides, points, run_sweep
+from commnav_swarm.model import navigation as nav
+from commnav_swarm.runs import prepare
+from commnav_swarm.scenario import ScenarioError
+from tests.test_navigation import PARAMS, random_world
+
+
+def bits(t: nav.NavTerms) -> tuple:
+    """Everything of the terms as bytes: equal bits, signs of zeros included."""
+    return (
+        np.float64(t.J).tobytes(),
+        np.float64(t.log_beta).tobytes(),
+        np.ascontiguousarray(t.grad_J).tobytes(),
+        np.ascontiguousarray(t.grad_log_beta).tobytes(),
+    )
+
+
+def both_forms(monkeypatch: pytest.MonkeyPatch, *args, **kwargs) -> tuple[tuple, tuple]:
+    """The terms on plain floats (the default below the thresholds) and on arrays (thresholds forced to 0)."""
+    fast = bits(nav.terms(*args, **kwargs))
+    with monkeypatch.context() as m:
+        m.setattr(nav, "FLOAT_PATH_MAX_SELVES", 0)
+        slow = bits(nav.terms(*args, **kwargs))
+    return fast, slow
+
+
+@pytest.mark.parametrize("n", [1, 2, 4, 7, 12])
+@pytest.mark.parametrize("m", [0, 1, 5, 9])
+def test_float_terms_equal_the_array_form_bit_for_bit(monkeypatch: pytest.MonkeyPatch, n: int, m: int) -> None:
+    rng = np.random.default_rng(100 * n + m)
+    p = nav.NavParams(kappa=30.0, **PARAMS)
+    for trial in range(6):
+        q, radii, x, world = random_world(rng, n, m)
+        if trial % 2:  # crowd some robots inside the collision range so the g_ij terms are not all zero
+            q = q * 0.15
+            q, radii = q[: max(1, n // 2)], radii[: max(1, n // 2)]
+        k = len(q)
+        everyone = np.arange(k)
+        cases = [(everyone, nav.all_pairs(everyone))]
+        if k > 1:
+            cases.append((np.array([0]), nav.star_pairs(0, np.arange(1, k))))
+            cases.append((np.array([k - 1]), nav.star_pairs(k - 1, np.arange(k - 1))))
+        for selves, pairs in cases:
+            for gradients in (True, False):
+                try:
+                    fast, slow = both_forms(monkeypatch, q, radii, x, selves, pairs, p, world, gradients=gradients)
+                except nav.CollisionError:
+                    continue
+                assert fast == slow, (n, m, trial, selves.tolist(), gradients)
+
+
+def test_unknown_robots_and_a_target_on_a_robot_agree_bit_for_bit(monkeypatch: pytest.MonkeyPatch) -> None:
+    rng = np.random.default_rng(7)
+    q, radii, _, world = random_world(rng, 5, 3)
+    q[3] = np.nan  # a robot the caller does not know (in neither selves nor pairs): never read
+    p = nav.NavParams(kappa=30.0, **PARAMS)
+    selves = np.array([0, 1, 2, 4])
+    fast, slow = both_forms(monkeypatch, q, radii, q[1].copy(), selves, nav.all_pairs(selves), p, world)
+    assert fast == slow
+    assert np.isnan(q[3]).all()
+
+
+def test_a_collision_is_reported_the_same_way_by_both_forms(monkeypatch: pytest.MonkeyPatch) -> None:
+    p = nav.NavParams(kappa=30.0, **PARAMS)
+    world = nav.NavWorld(np.array([[10.0, 0.0]]), np.array([2.0]), np.zeros(2), 40.0)
+    radii = np.ones(3)
+    for q in (
+        np.array([[0.0, 0.0], [1.5, 0.0], [0.0, 8.0]]),  # robots 0 and 1 overlap
+        np.array([[0.0, 0.0], [9.0, 0.5], [0.0, 8.0]]),  # robot 1 inside the obstacle
+        np.array([[0.0, 0.0], [5.0, 0.0], [0.0, 39.5]]),  # robot 2 across the disc edge
+    ):
+        messages = []
+        for limit in (nav.FLOAT_PATH_MAX_SELVES, 0):
+            monkeypatch.setattr(nav, "FLOAT_PATH_MAX_SELVES", limit)
+            with pytest.raises(nav.CollisionError) as err:
+                nav.terms(q, radii, np.zeros(2), np.arange(3), nav.all_pairs(np.arange(3)), p, world)
+            messages.append(str(err.value))
+        assert messages[0] == messages[1] and messages[0]
+
+
+# --- setup cache --------------------------------------------------------------------------------------------------
+
+CACHE_CASES = [
+    ("fig3", []),
+    ("fig4", []),
+    ("fig7", []),
+    ("fig3", ["channel.shadowing_sigma_db=3.2"]),  # the seed enters the believed map through the shadowing field
+    ("fig4", ["channel.knowledge=exact"]),  # ... and through the multipath map the base then knows
+    ("fig4", ["channel.knowledge=exact", "channel.multipath=static_field"]),
+]
+
+
+def built(source: str, overrides: list[str]):
+    """(disc, believed map) of a scenario, or the error that rejects it."""
+    try:
+        _, env = prepare(source, overrides)
+    except ScenarioError as exc:
+        return str(exc)
+    return env.disc, environment.believed_map_db(env.channel).tobytes()
+
+
+@pytest.mark.parametrize(("source", "extra"), CACHE_CASES)
+def test_the_setup_cache_returns_what_a_fresh_build_does(
+    monkeypatch: pytest.MonkeyPatch, source: str, extra: list[str]
+) -> None:
+    seeds = (11, 12, 13)
+    warm = [built(source, [*extra, f"seed={s}"]) for s in seeds]  # later seeds may find the first one's entries
+    monkeypatch.setenv(environment.SETUP_CACHE_ENV, "off")
+    fresh = [built(source, [*extra, f"seed={s}"]) for s in seeds]
+    assert warm == fresh
+
+
+def test_the_seed_changes_the_disc_when_it_changes_the_map() -> None:
+    """A key without the seed would be wrong here: with a shadowing field the believed map is the seed's."""
+    maps = {built("fig3", ["channel.shadowing_sigma_db=3.2", f"seed={s}"])[1] for s in (21, 22)}
+    assert len(maps) == 2
+
+
+# --- a run inside a sweep is the same run alone --------------------------------------------------------------------
+
+SWEEP = SweepSpec(
+    "fig4",
+    (("channel.rician_k_base", ("0", "2")), ("mode", ("centralized", "decentralized"))),
+    runs=2,
+    steps=150,
+    overrides=("channel.rician_k_robot=0",),
+)
+
+
+def sim_alone(overrides: list[str]) -> dict:
+    """``commnav sim`` in a fresh process (nothing cached), as a user runs it."""
+    args = [str(Path(sys.executable).with_name("commnav")), "sim", "--scenario", SWEEP.scenario, "--json"]
+    for item in overrides:
+        args += ["--set", item]
+    proc = subprocess.run(args, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return json.loads(proc.stdout)
+
+
+def test_a_run_inside_a_sweep_has_the_digest_of_the_same_run_alone(tmp_path) -> None:
+    outcome = run_sweep(SWEEP, tmp_path / "sweep", jobs=1)  # one process: every run after the first hits the cache
+    assert not outcome.failures
+    summaries = dict((p.id, s) for p, s in outcome.summaries)
+    searched = dropped = 0
+    for point in points(SWEEP):
+        alone = sim_alone(point_overrides(point))
+        inside = summaries[point.id]
+        assert inside["history_sha256"] == alone["history_sha256"], point.label
+        searched += sum(alone["random_search_steps"])
+        dropped += alone["packets"]["sent"] - alone["packets"]["delivered"]
+    assert searched > 0 and dropped > 0  # the grid holds runs where packets drop and robots search
