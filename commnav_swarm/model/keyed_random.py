@@ -41,6 +41,9 @@ class Purpose(IntEnum):
 
 def uniforms(seed: int, purpose: Purpose, a: int, b: int, step: int, n: int) -> list[float]:
     """Return ``n`` independent uniforms in [0, 1) for the key ``(seed, purpose, a, b, step)``."""
+    if n <= 8:  # one block (almost every draw): the loop below, unrolled
+        digest = hashlib.blake2b(_KEY.pack(seed, purpose, a, b, step, 0), digest_size=64).digest()
+        return [(w >> 11) * _INV_TWO_POW_53 for w in _U64X8.unpack(digest)[:n]]
     out: list[float] = []
     block = 0
     while len(out) < n:

@@ -262,7 +262,7 @@ def _terms_floats(
     n = q.shape[0]
     ql = q.tolist()
     rl = r.tolist()
-    tx, ty = (float(v) for v in np.ravel(target_m))
+    tx, ty = np.asarray(target_m, dtype=float).ravel().tolist()
     r_s = p.sweet_spot_radius_m
     gJ = [[0.0, 0.0] for _ in range(n)]
     gL = [[0.0, 0.0] for _ in range(n)]
@@ -363,6 +363,8 @@ def _terms_floats(
                 short = max(d_c - math.sqrt(d2), 0.0)
                 cubes.append(short * short * short)
         J += p.a * _pairwise_sum(cubes)
+    if not gradients:
+        return NavTerms(J, log_beta, np.zeros((n, 2)), np.zeros((n, 2)))
     return NavTerms(J, log_beta, np.array(gJ), np.array(gL))
 
 
