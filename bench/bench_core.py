@@ -2,7 +2,7 @@
 
 Run: ``python bench/bench_core.py``. Prints figures measured in this run only (the machine is shared and noisy, so
 every figure is the best of several repeats and every ratio compares numbers from the same run).
-Goals (issue 2): fig3 ≤ 150 µs per step; ∇φ at N = 256, M = 5: ≤ 2 ms and ≥ 15× the double loop.
+Goals (issues 2 and 12): fig3 ≤ 150 µs per step; ∇φ at N = 256, M = 5: ≤ 2 ms and ≥ 15× the double loop.
 """
 
 from __future__ import annotations
@@ -97,12 +97,16 @@ def gradient_figures() -> None:
 
 
 def step_figures() -> None:
-    print("in-process simulator, µs per step (best of 5 runs):")
+    print("in-process simulator, µs per step (best of 5 runs of 400 steps; the preset's own mode first):")
     for preset in ("fig3", "fig4", "fig7", "fig8"):
-        scn, env = prepare(preset, ["steps=400"])
-        t = best_of(lambda scn=scn, env=env: sim.run(scn, env), 5)
-        print(f"  {preset}: {t / scn.steps * 1e6:7.1f} µs/step")
-    print("goal for fig3: ≤ 150 µs/step")
+        figures = []
+        own = prepare(preset, ["steps=400"])[0].mode
+        for mode in (own, *({"centralized", "decentralized"} - {own})):
+            scn, env = prepare(preset, ["steps=400", f"mode={mode}"])
+            t = best_of(lambda scn=scn, env=env: sim.run(scn, env), 5)
+            figures.append(f"{mode} {t / scn.steps * 1e6:7.1f}")
+        print(f"  {preset}: " + " | ".join(figures))
+    print("goal for fig3 (centralized): ≤ 150 µs/step")
 
 
 if __name__ == "__main__":

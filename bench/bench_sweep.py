@@ -1,11 +1,14 @@
-"""A Fig.-6-size sweep in-process — 6 K values × 20 runs × 1000 steps × both modes — in parallel, in one process and
-on a Dask LocalCluster.
+"""A Fig.-6-size sweep in-process — 6 K values × 20 runs × 1000 steps × both modes — on the fast path and the
+per-run path, in parallel, in one process and on a Dask LocalCluster.
 
-Run: ``python bench/bench_sweep.py [--runs 20] [--steps 1000] [--jobs 2]``. Prints the wall times, measured in this
-run, the parallel efficiency (single-process time / (jobs × parallel time)) and the Dask LocalCluster's wall time for
-the same sweep (``--executor dask``: cluster start and close included, each also shown), its tasks and runs per task
-and the scheduler's cost per task (no-op tasks on the same cluster). Goal (issue 4): ≤ 20 s wall on this 2-core
-machine.
+Run: ``python bench/bench_sweep.py [--runs 20] [--steps 1000] [--jobs 2]``. Prints, all measured in this run: the
+sweep's wall time on the fast path (the setup cache on: the believed map and the safe disc computed once per worker
+for all the runs that share them) beside the per-run path (the same code with ``COMMNAV_SETUP_CACHE=off``: every run
+derives its map and disc itself, as before the cache), both on ``--jobs`` worker processes; steps per second per
+core; the single-process time and the parallel efficiency (single-process time / (jobs × parallel time)); and the
+Dask LocalCluster's wall time for the same sweep (``--executor dask``: cluster start and close included, each also
+shown), its tasks and runs per task and the scheduler's cost per task (no-op tasks on the same cluster). Every sweep
+must give the same rows. Goal (issue 12): ≤ 20 s wall on this 2-core machine.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from pathlib import Path
 
 from commnav_swarm.analysis.executors import DaskExecutor, open_executor
 from commnav_swarm.analysis.sweep import SweepSpec, run_sweep
+from commnav_swarm.environment import SETUP_CACHE_ENV
 
 K_VALUES = ("0", "1", "2", "4", "8", "16")
 NOOP_TASKS = 400
@@ -30,6 +34,19 @@ def task_overhead_ms(executor: DaskExecutor) -> float:
     t0 = time.perf_counter()
     wait(executor.client.map(abs, range(NOOP_TASKS), pure=False))
     return (time.perf_counter() - t0) / NOOP_TASKS * 1e3
+
+
+def per_run_path(spec: SweepSpec, out: Path, jobs: int):
+    """The sweep with the setup cache off in every worker (spawned workers inherit the environment variable)."""
+    before = os.environ.get(SETUP_CACHE_ENV)
+    os.environ[SETUP_CACHE_ENV] = "off"
+    try:
+        return run_sweep(spec, out, jobs=jobs)
+    finally:
+        if before is None:
+            del os.environ[SETUP_CACHE_ENV]
+        else:
+            os.environ[SETUP_CACHE_ENV] = before
 
 
 def main() -> None:
@@ -50,6 +67,9 @@ def main() -> None:
         parallel = run_sweep(spec, Path(tmp) / "parallel", jobs=args.jobs)
         t_parallel = time.perf_counter() - t0
         t0 = time.perf_counter()
+        per_run = per_run_path(spec, Path(tmp) / "per_run", args.jobs)
+        t_per_run = time.perf_counter() - t0
+        t0 = time.perf_counter()
         single = run_sweep(spec, Path(tmp) / "single", jobs=1)
         t_single = time.perf_counter() - t0
         t0 = time.perf_counter()
@@ -63,11 +83,23 @@ def main() -> None:
         t_close = time.perf_counter() - t1
         t_dask = t_swept + t_close
     assert parallel.rows == single.rows, "parallel and single-process sweeps disagree"
+    assert per_run.rows == parallel.rows, "the fast and the per-run path disagree"
     assert on_dask.rows == parallel.rows, "Dask and local sweeps disagree"
     steps = total * args.steps
     print(f"sweep: {total} runs × {args.steps} steps = {steps} steps (fig4, K × mode × runs)")
-    print(f"  {args.jobs} worker processes: {t_parallel:6.1f} s wall ({t_parallel / steps * 1e6:5.0f} µs per step)")
-    print(f"  one process:        {t_single:6.1f} s wall ({t_single / steps * 1e6:5.0f} µs per step)")
+    per_core = steps / (t_parallel * args.jobs)
+    print(
+        f"  fast path, {args.jobs} worker processes: {t_parallel:6.1f} s wall ({t_parallel / steps * 1e6:5.0f} µs per "
+        f"step; {per_core:,.0f} steps/s per core)"
+    )
+    print(
+        f"  per-run path (setup cache off), {args.jobs} workers: {t_per_run:6.1f} s wall "
+        f"({t_per_run / t_parallel:.2f}× the fast path)"
+    )
+    print(
+        f"  fast path, one process: {t_single:6.1f} s wall ({t_single / steps * 1e6:5.0f} µs per step; "
+        f"{steps / t_single:,.0f} steps/s)"
+    )
     print(f"  speed-up {t_single / t_parallel:.2f}×, parallel efficiency {t_single / (args.jobs * t_parallel):.0%}")
     print(
         f"  Dask LocalCluster, {args.jobs} workers: {t_dask:6.1f} s wall ({t_dask / steps * 1e6:5.0f} µs per step; "
