@@ -149,13 +149,12 @@ def terms(
     n = q.shape[0]
     selves = np.asarray(selves, dtype=np.intp)
     pairs = np.asarray(pairs, dtype=np.intp).reshape(-1, 2)
-    if 0 < selves.size <= FLOAT_PATH_MAX_SELVES and len(pairs) <= FLOAT_PATH_MAX_PAIRS:
-        statics = selves.size * (len(world.obstacle_discs) + 1)
-        if statics <= _PAIRWISE_BLOCK:
-            try:
-                return _terms_floats(q, r, target_m, selves.tolist(), pairs.tolist(), p, world, gradients)
-            except CollisionError:
-                pass  # the array form below raises it with its description
+    if _on_floats(selves.size, len(pairs), world):
+        tx, ty = np.asarray(target_m, dtype=float).ravel().tolist()
+        try:
+            return _terms_floats(q.tolist(), r.tolist(), tx, ty, selves.tolist(), pairs.tolist(), p, world, gradients)
+        except CollisionError:
+            pass  # the array form below raises it with its description
     grad_J = np.zeros((n, 2))
     grad_lb = np.zeros((n, 2))
     qs = q[selves]
@@ -247,22 +246,30 @@ def _pairwise_sum(values: list[float]) -> float:
     return total
 
 
+def _on_floats(selves: int, pairs: int, world: NavWorld) -> bool:
+    """Does :func:`terms` take the plain-float form for this many selves and pairs (:data:`FLOAT_PATH_MAX_SELVES`)?"""
+    return (
+        0 < selves <= FLOAT_PATH_MAX_SELVES
+        and pairs <= FLOAT_PATH_MAX_PAIRS
+        and selves * (len(world.obstacle_discs) + 1) <= _PAIRWISE_BLOCK
+    )
+
+
 def _terms_floats(
-    q: np.ndarray,
-    r: np.ndarray,
-    target_m: np.ndarray,
+    ql: list[list[float]],
+    rl: list[float],
+    tx: float,
+    ty: float,
     selves: list[int],
     pairs: list[list[int]],
     p: NavParams,
     world: NavWorld,
     gradients: bool,
 ) -> NavTerms:
-    """:func:`terms` on plain floats, operation for operation (see :data:`FLOAT_PATH_MAX_SELVES`); raises a bare
-    CollisionError (the caller describes it)."""
-    n = q.shape[0]
-    ql = q.tolist()
-    rl = r.tolist()
-    tx, ty = np.asarray(target_m, dtype=float).ravel().tolist()
+    """:func:`terms` on plain floats (positions ``ql`` as rows [x, y], radii ``rl``, the target (tx, ty)),
+    operation for operation (see :data:`FLOAT_PATH_MAX_SELVES`); raises a bare CollisionError (the caller
+    describes it)."""
+    n = len(ql)
     r_s = p.sweet_spot_radius_m
     gJ = [[0.0, 0.0] for _ in range(n)]
     gL = [[0.0, 0.0] for _ in range(n)]
@@ -442,16 +449,28 @@ def safe_step(
     # u = −μ₀ d saturated (:func:`controls`), on plain floats: the same operations as on the arrays.
     d = descent_direction(t, p.kappa)[robots].tolist()
     u = [saturated(-p.gain * dx, -p.gain * dy, p.max_step_m) for dx, dy in d]
+    selves = np.asarray(selves, dtype=np.intp)
     pairs = np.asarray(pairs, dtype=np.intp).reshape(-1, 2)
-    known = sorted({*np.asarray(selves, dtype=np.intp).tolist(), *pairs.ravel().tolist()})
+    sl, pl = selves.tolist(), pairs.tolist()
+    known = sorted({*sl, *pairs.ravel().tolist()})
     q = np.asarray(q_m, dtype=float)
+    ql, rl = q.tolist(), np.asarray(radii_m, dtype=float).tolist()
+    tx, ty = np.asarray(target_m, dtype=float).ravel().tolist()
+    floats = _on_floats(len(sl), len(pl), world)
     rows = robots.tolist()
     for halvings in range(MAX_HALVINGS + 1):
-        if proximity_ok(q, radii_m, u, rows, known, world):
-            moved = q.copy()
-            moved[robots] += u
+        if _proximity_ok(ql, rl, u, rows, known, world):
             try:
-                after = merit(terms(moved, radii_m, target_m, selves, pairs, p, world, gradients=False), p.kappa)
+                if floats:  # the same terms as below (FLOAT_PATH_MAX_SELVES), without building arrays
+                    moved = list(ql)
+                    for i, (ux, uy) in zip(rows, u, strict=True):
+                        moved[i] = [ql[i][0] + ux, ql[i][1] + uy]
+                    trial = _terms_floats(moved, rl, tx, ty, sl, pl, p, world, gradients=False)
+                else:
+                    moved_m = q.copy()
+                    moved_m[robots] += u
+                    trial = terms(moved_m, radii_m, target_m, selves, pairs, p, world, gradients=False)
+                after = merit(trial, p.kappa)
             except CollisionError:
                 after = np.inf
             if after < start:
@@ -476,13 +495,29 @@ def proximity_ok(
     step of length L towards a body closer than margin + L / share, or towards the disc edge closer than
     margin + L / share (shares from :mod:`~commnav_swarm.model.motion`). Plain floats: a robot sees a handful of
     bodies, where NumPy's fixed cost per call would dominate."""
-    ql = np.asarray(q, dtype=float).tolist()
-    rl = np.asarray(radii, dtype=float).tolist()
-    known_l = np.asarray(known, dtype=np.intp).ravel().tolist()
+    return _proximity_ok(
+        np.asarray(q, dtype=float).tolist(),
+        np.asarray(radii, dtype=float).tolist(),
+        np.asarray(u, dtype=float).reshape(-1, 2).tolist(),
+        np.asarray(robots, dtype=np.intp).ravel().tolist(),
+        np.asarray(known, dtype=np.intp).ravel().tolist(),
+        world,
+    )
+
+
+def _proximity_ok(
+    ql: list[list[float]],
+    rl: list[float],
+    u: list,
+    robots: list[int],
+    known_l: list[int],
+    world: NavWorld,
+) -> bool:
+    """:func:`proximity_ok` on plain floats and index lists (rows of ``u`` are (ux, uy))."""
     statics = list(world.obstacle_discs)
     cx0, cy0 = world._disc_center
     share = min(ROBOT_GAP_SHARE, STATIC_GAP_SHARE)
-    for (ux, uy), i in zip(np.asarray(u, dtype=float).tolist(), np.asarray(robots).ravel().tolist(), strict=True):
+    for (ux, uy), i in zip(u, robots, strict=True):
         length = math.sqrt(ux * ux + uy * uy)
         if length == 0.0:
             continue
