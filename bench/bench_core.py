@@ -74,7 +74,7 @@ def gradient_figures() -> None:
     centers = np.array([[-60.0, 0.0], [60.0, 10.0], [0.0, 70.0], [10.0, -65.0], [-40.0, -50.0]])
     world = nav.NavWorld(centers, np.full(5, 3.0), np.zeros(2), 150.0)
     print("∇φ (centralized, all pairs), M = 5 obstacles:")
-    print(f"{'N':>5} {'vectorised':>12} {'python loop':>12} {'speed-up':>9}")
+    print(f"{'N':>5} {'terms()':>12} {'python loop':>12} {'speed-up':>9}  form of terms()")
     for n in (4, 16, 64, 256):
         side = math.ceil(math.sqrt(n))
         grid = np.array([(i, j) for i in range(side) for j in range(side)][:n], dtype=float) * 5.0
@@ -92,7 +92,8 @@ def gradient_figures() -> None:
         inner = max(1, 2000 // (n * n // 8 + 1))
         t_vec = best_of(vectorised, 7, inner)
         t_ref = best_of(lambda ref_q=ref_q, ref_r=ref_r, x=x: reference_direction(ref_q, ref_r, x, p, world), 5)
-        print(f"{n:>5} {t_vec * 1e3:>9.3f} ms {t_ref * 1e3:>9.3f} ms {t_ref / t_vec:>8.1f}×")
+        form = "plain floats" if n <= nav.FLOAT_PATH_MAX_SELVES else "arrays"
+        print(f"{n:>5} {t_vec * 1e3:>9.3f} ms {t_ref * 1e3:>9.3f} ms {t_ref / t_vec:>8.1f}×  {form}")
     print("goal at N = 256: ≤ 2 ms and ≥ 15× the loop")
 
 
