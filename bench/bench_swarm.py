@@ -10,6 +10,7 @@ node.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import statistics
@@ -25,7 +26,7 @@ import numpy as np
 from mcap.reader import make_reader
 
 from commnav_swarm.messages import encode
-from commnav_swarm.recording.mcap_log import TYPES_BY_SCHEMA, steps_per_second
+from commnav_swarm.recording.mcap_log import TYPES_BY_SCHEMA, WALLCLOCK_METADATA, steps_per_second
 from commnav_swarm.roles import channel, robot, world
 from commnav_swarm.runs import prepare
 from commnav_swarm.supervisor import free_tcp_port
@@ -155,40 +156,87 @@ def children_of(pid: int) -> dict[int, str]:
     return out
 
 
-def swarm_run(robots: int, steps: int, tmp: Path) -> dict:
-    """One `commnav up` run: steps/s from the router timestamps of the ticks, peak RSS per node, drop check."""
-    record = tmp / f"n{robots}.mcap"
+def role_of(name: str) -> str:
+    return "robot" if name.startswith("robot") else name
+
+
+def cpu_per_step(samples: list[tuple[float, dict[str, float]]], first_s: float, last_s: float, steps: int) -> dict:
+    """CPU seconds per step of each node between the first and the last tick (interpolated between /proc samples
+    taken every ~0.1 s), so start-up and shutdown are left out."""
+
+    def at(t: float, name: str) -> float:
+        pts = [(ts, c[name]) for ts, c in samples if name in c]
+        if not pts:
+            return 0.0
+        times = [ts for ts, _ in pts]
+        return float(np.interp(t, times, [c for _, c in pts]))
+
+    names = {n for _, c in samples for n in c}
+    return {n: (at(last_s, n) - at(first_s, n)) / max(steps, 1) for n in sorted(names)}
+
+
+def swarm_run(robots: int, steps: int, tmp: Path, extra: tuple[str, ...] = (), env: dict | None = None) -> dict:
+    """One `commnav up` run: steps/s from the router timestamps of the ticks, peak RSS and CPU per step of every
+    process (router + supervisor included), deliveries per step (what the nodes say they received), drop check."""
+    record = tmp / f"n{robots}{'-'.join(extra)}.mcap"
     proc = subprocess.Popen(
-        ["commnav", "up", "--robots", str(robots), "--steps", str(steps), "--record", str(record), "--json"],
+        [sys.executable, "-m", "commnav_cli.app", "up", "--robots", str(robots), "--steps", str(steps)]
+        + ["--record", str(record), "--json", *extra],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        env=env,
     )
     peak: dict[str, float] = {}
+    samples: list[tuple[float, dict[str, float]]] = []
     while proc.poll() is None:
+        now = time.time()
+        cpu: dict[str, float] = {}
+        with contextlib.suppress(OSError, IndexError):
+            cpu["router+supervisor"] = cpu_s(proc.pid)
         for pid, name in children_of(proc.pid).items():
             peak[name] = max(peak.get(name, 0.0), node_rss_mb(pid))
-        time.sleep(0.25)
+            with contextlib.suppress(OSError, IndexError):
+                cpu[name] = cpu_s(pid)
+        samples.append((now, cpu))
+        time.sleep(0.1)
     out, err = proc.communicate()
     if proc.returncode != 0:
         raise RuntimeError(f"commnav up failed ({proc.returncode}): {err[-2000:]}")
-    per_sender, stopped = Counter(), {}
+    per_sender, stopped, received = Counter(), {}, Counter()
     with open(record, "rb") as f:
-        for schema, _channel, msg in make_reader(f).iter_messages(log_time_order=False):
+        reader = make_reader(f)
+        wall = next(dict(m.metadata) for m in reader.iter_metadata() if m.name == WALLCLOCK_METADATA)
+        for schema, _channel, msg in reader.iter_messages(log_time_order=False):
             if schema.name not in TYPES_BY_SCHEMA:
                 continue
             data = json.loads(msg.data)
             per_sender[data["sender"]] += 1
             if data.get("event") == "stopped":
-                stopped[data["sender"]] = json.loads(data["detail"])["published"]
+                detail = json.loads(data["detail"])
+                stopped[data["sender"]] = detail["published"]
+                received[data["sender"]] = detail.get("received", 0)
     missing = {s: n - per_sender[s] for s, n in stopped.items() if per_sender[s] != n}
+    first_s, last_s = int(wall["first_tick_ns"]) / 1e9, int(wall["last_tick_ns"]) / 1e9
+    per_node = cpu_per_step(samples, first_s, last_s, int(wall["ticks"]) - 1)
+    per_role: Counter[str] = Counter()
+    for name, c in per_node.items():
+        per_role[role_of(name)] += c
     return {
         "steps_per_s": steps_per_second(record),
         "peak_rss_mb": peak,
         "dropped_by_recorder": missing,
-        "messages_per_step": sum(per_sender.values()) / steps,
+        "publications_per_step": sum(stopped.values()) / steps,
+        "deliveries_per_step": sum(received.values()) / steps,
+        "cpu_per_step_s": dict(per_role),
         "summary": json.loads(out),
     }
+
+
+def print_cpu(label: str, cpu: dict[str, float]) -> None:
+    total = sum(cpu.values())
+    parts = ", ".join(f"{k} {v * 1e3:.2f}" for k, v in sorted(cpu.items(), key=lambda kv: -kv[1]))
+    print(f"  {label}: CPU per step {total * 1e3:.2f} ms = {parts} (ms)")
 
 
 def proxy_throughput(phases: int) -> float:
@@ -243,11 +291,12 @@ def main() -> None:
             rss = r["peak_rss_mb"]
             print(
                 f"fig3 lockstep, N = {n:>2}: {r['steps_per_s']:6.1f} steps/s = {step_s * 1e3:6.2f} ms/step = "
-                f"{step_s / critical:4.1f}× the critical path; {r['messages_per_step']:.0f} messages/step; "
+                f"{step_s / critical:4.1f}× the critical path; {r['publications_per_step']:.0f} publications and {r['deliveries_per_step']:.0f} deliveries per step; "
                 f"peak RSS per node max {max(rss.values()):.0f} MB "
                 f"(median {statistics.median(rss.values()):.0f} MB); recorder dropped "
                 f"{sum(r['dropped_by_recorder'].values())} messages"
             )
+            print_cpu(f"N = {n}", r["cpu_per_step_s"])
     rate = proxy_throughput(phases=40)
     print(f"proxy work per packet (SNR sampling + decision + encoding): {rate / 1e3:.0f} k packets/s")
     print(

@@ -5,8 +5,9 @@ them (never fork afterwards); a client waits for a router that starts later only
 multicast scouting is disabled and endpoints are explicit; shared memory is off unless a config file turns it on
 (see SHARED_MEMORY); every publisher uses congestion control BLOCK, because the default DROP loses messages under
 load (and puts go on declared key expressions, see ``publish_bytes``); callback subscribers run on their own
-threads, so everything is handed to the owning node through a thread-safe queue, and sessions are always closed (an
-open callback thread keeps the interpreter alive).
+threads (zenoh-python hands every sample from Zenoh's thread to a Python thread), so a node's inputs are instead
+:class:`Inlet` FIFO channels its main thread drains and blocks on (:class:`Waker` rings them for timeouts), and
+sessions are always closed (an open callback thread keeps the interpreter alive).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import json
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -85,6 +87,113 @@ def timestamp_ns(sample: zenoh.Sample) -> int | None:
     return int(ts.get_time().timestamp() * 1e9)
 
 
+WAKE = b"commnav-wake"
+"""Attachment of the session-local, empty samples a :class:`Waker` puts to unblock a node waiting on an inlet."""
+INLET_CAPACITY = 1 << 14
+"""Samples an inlet holds before Zenoh's receiving thread waits for the node (a lockstep step puts a few per
+robot; a paused node catches up from here)."""
+
+
+def wake_key(pattern: str) -> str:
+    """A concrete key matched by ``pattern`` (every wildcard chunk becomes ``_wake``), for session-local wake-ups."""
+    return "/".join("_wake" if "*" in chunk or "$" in chunk else chunk for chunk in pattern.split("/"))
+
+
+class Inlet:
+    """A subscriber whose samples wait in a Zenoh FIFO channel until the owning thread takes them: no Python
+    callback thread and no queue hand-off between Zenoh and the node (that hop cost ~20 µs of CPU per message).
+
+    :meth:`take` never blocks; :meth:`wait` blocks (with the GIL released) until a sample arrives — a real one or a
+    wake-up from :meth:`ZenohBus.wake` — and returns it, or None for a wake-up."""
+
+    def __init__(self, session: zenoh.Session, pattern: str) -> None:
+        self.pattern = pattern
+        self.wake_key = wake_key(pattern)
+        self._sub = session.declare_subscriber(pattern, zenoh.handlers.FifoChannel(INLET_CAPACITY))
+        self.received = 0
+
+    @staticmethod
+    def _unpack(sample: zenoh.Sample) -> tuple[str, bytes, int | None] | None:
+        if sample.kind != zenoh.SampleKind.PUT:
+            return None
+        attachment = sample.attachment
+        if attachment is not None and attachment.to_bytes() == WAKE and not sample.payload.to_bytes():
+            return None
+        return str(sample.key_expr), sample.payload.to_bytes(), timestamp_ns(sample)
+
+    def take(self) -> tuple[str, bytes, int | None] | None:
+        """The next waiting sample as (key, payload, publish time ns), skipping wake-ups; None if none is waiting."""
+        while True:
+            sample = self._sub.handler.try_recv()
+            if sample is None:
+                return None
+            item = self._unpack(sample)
+            if item is not None:
+                self.received += 1
+                return item
+
+    def wait(self) -> tuple[str, bytes, int | None] | None:
+        """Block until a sample arrives; None if it was a wake-up."""
+        item = self._unpack(self._sub.handler.recv())
+        if item is not None:
+            self.received += 1
+        return item
+
+    def close(self) -> None:
+        with contextlib.suppress(zenoh.ZError):
+            self._sub.undeclare()
+
+
+class Waker:
+    """A thread that rings a node's inlets (session-local wake-up samples) at requested times and every
+    ``idle_s``, so that a main thread blocked on one inlet notices deadlines, stop requests and inputs that arrived
+    elsewhere (liveliness, queries)."""
+
+    def __init__(self, bus: ZenohBus, idle_s: float = 0.2) -> None:
+        self.bus = bus
+        self.idle_s = idle_s
+        self.inlets: list[Inlet] = []
+        self._due: float | None = None
+        self._cond = threading.Condition()
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name="commnav-waker", daemon=True)
+        self._thread.start()
+
+    def at(self, monotonic_s: float) -> None:
+        """Ring no later than ``monotonic_s`` (the earliest request wins until it has rung)."""
+        with self._cond:
+            if self._due is None or monotonic_s < self._due:
+                self._due = monotonic_s
+                self._cond.notify()
+
+    def now(self) -> None:
+        self.at(0.0)
+
+    def _run(self) -> None:
+        last = time.monotonic()
+        while True:
+            with self._cond:
+                while not self._closed:
+                    target = last + self.idle_s if self._due is None else min(self._due, last + self.idle_s)
+                    remaining = target - time.monotonic()
+                    if remaining <= 0:
+                        break
+                    self._cond.wait(remaining)
+                if self._closed:
+                    return
+                last = time.monotonic()
+                if self._due is not None and last >= self._due:
+                    self._due = None
+            for inlet in list(self.inlets):
+                self.bus.wake(inlet)
+
+    def close(self) -> None:
+        with self._cond:
+            self._closed = True
+            self._cond.notify()
+        self._thread.join(timeout=2.0)
+
+
 class ZenohBus:
     """One Zenoh session of a node, with cached publishers (BLOCK congestion control) and typed helpers."""
 
@@ -113,6 +222,19 @@ class ZenohBus:
                 self._publishers[key] = expr
             self.published += 1
         self.session.put(expr, data, congestion_control=zenoh.CongestionControl.BLOCK)
+
+    def inlet(self, pattern: str) -> Inlet:
+        """A FIFO subscription on ``pattern`` drained by the caller (:class:`Inlet`)."""
+        inlet = Inlet(self.session, pattern)
+        self._keep.append(inlet)
+        return inlet
+
+    def wake(self, inlet: Inlet) -> None:
+        """Put an empty wake-up sample that only this session's subscribers (the inlet) receive."""
+        with contextlib.suppress(zenoh.ZError):
+            self.session.put(
+                inlet.wake_key, b"", attachment=WAKE, allowed_destination=zenoh.Locality.SESSION_LOCAL
+            )
 
     def subscribe(self, pattern: str, handler: SampleHandler) -> None:
         """Call ``handler(key, payload, publish_time_ns)`` for every PUT on ``pattern`` (on a Zenoh thread)."""

@@ -20,6 +20,8 @@ ACT_SHARE = 0.8
 # Lockstep: how many phase timeouts each role waits, in the order the phases run, so that a node downstream of a
 # silent one gives up after the node upstream of it did, and only the silent node is dropped.
 WAIT_FACTOR = {"channel": 1.0, "base": 2.0, "robot": 3.0, "world": 4.0}
+TICK = "tick"
+"""The relative key of the world's ticks (the inlet a node blocks on between steps)."""
 TICK_WINDOW = 8
 """Ticks this many steps ahead are kept (a node that was paused catches up); further ones are rejected."""
 
@@ -87,13 +89,21 @@ class NodeLoop:
 
     # --- waiting -----------------------------------------------------------------------------------------------
 
-    def pump_until(self, done: Callable[[], bool], deadline: float) -> bool:
-        """Handle inbox items until ``done()`` or the monotonic ``deadline``; returns whether ``done()`` held."""
+    @property
+    def phase_input(self) -> str | None:
+        """The input a phase of this node waits for (``rx/<me>``, ``tx/*``, ``report/*``): its first subscription
+        other than the tick and the world's events — the inlet to block on while a phase is open."""
+        return next((p for p in self.rt.inlets if p != TICK and not p.startswith("event/")), None)
+
+    def pump_until(self, done: Callable[[], bool], deadline: float, expect: str | None = None) -> bool:
+        """Handle inputs until ``done()`` or the monotonic ``deadline``; returns whether ``done()`` held. While
+        nothing is waiting the node blocks on inlet ``expect`` (default: :attr:`phase_input`)."""
+        expect = expect or self.phase_input
         while not done():
-            item = self.rt.next(deadline - time.monotonic())
+            item = self.rt.next(deadline - time.monotonic(), expect)
             if item is None:
                 return done()
-            self.handle(item)
+            self.handle(item)  # type: ignore[arg-type]  # nodes subscribe decoded inlets only
         return True
 
     def next_step(self) -> bool:
@@ -111,6 +121,7 @@ class NodeLoop:
             self.pump_until(
                 lambda: self.step in self.ticks or self.finished or any(k > self.step for k in self.ticks),
                 time.monotonic() + 3600,
+                expect=TICK,
             )
         return not self.finished
 

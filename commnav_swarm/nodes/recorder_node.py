@@ -14,15 +14,16 @@ footer are written by :meth:`McapLog.close`.
 
 from __future__ import annotations
 
+import contextlib
 import json
-import queue
 import time
 from pathlib import Path
 
 from commnav_swarm.keys import RECORDER, WORLD
 from commnav_swarm.messages import RUN_COMPLETE, STOPPED, NodeEvent, RejectedMessage, decode
-from commnav_swarm.nodes.common import NodeOptions
-from commnav_swarm.nodes.runtime import NodeRuntime
+from commnav_swarm.nodes.common import TICK, NodeOptions
+from commnav_swarm.nodes.runtime import Inbound, Liveness, NodeRuntime, RawSample, Stopped
+from commnav_swarm.protocol import keyspace
 from commnav_swarm.recording.mcap_log import McapLog
 
 GRACE_S = 10.0
@@ -39,18 +40,11 @@ class RecorderNode:
         self.opts = opts
         self.scn, self.env = opts.prepare()
         self.rt = NodeRuntime("recorder", RECORDER, opts.keys, opts.zenoh, len(self.scn.robots))
-        self.samples: queue.SimpleQueue[tuple[str, bytes, int | None] | tuple[str, bool]] = queue.SimpleQueue()
         self.seen_alive: set[str] = set()
         self.alive: set[str] = set()
         self.gone_at: dict[str, float] = {}  # node → when its token was withdrawn
         self.published: dict[str, int] = {}  # node → messages it reported publishing in its ``stopped`` event
         self.complete_at: float | None = None
-
-    def on_sample(self, key: str, payload: bytes, publish_ns: int | None) -> None:
-        self.samples.put((key, payload, publish_ns))
-
-    def on_liveliness(self, key: str, alive: bool) -> None:
-        self.samples.put((key.rsplit("/", 1)[-1], alive))
 
     def on_token(self, node: str, alive: bool) -> None:
         """A node's liveliness token appeared or was withdrawn."""
@@ -102,29 +96,33 @@ class RecorderNode:
             return False
         return not self.waiting_for(log) or time.monotonic() - self.complete_at > GRACE_S
 
+    def handle(self, log: McapLog, item: RawSample | Inbound | Liveness) -> None:
+        if isinstance(item, Liveness):
+            self.on_token(item.node, item.alive)
+        elif isinstance(item, RawSample):
+            self.record(log, item.key, item.payload, item.publish_ns)
+
     def run(self) -> int:
         rt = self.rt
-        bus = rt.open()
+        rt.open()
         path = Path(self.opts.record)
         path.parent.mkdir(parents=True, exist_ok=True)
         log = McapLog(path, rt.keys, self.env, self.opts.clock)
-        bus.subscribe(rt.keys.everything, self.on_sample)
-        bus.watch_liveliness(rt.keys.alive_all, self.on_liveliness)
+        for pattern in keyspace.subscriptions(RECORDER, RECORDER):
+            rt.subscribe(pattern, raw=True)
+        rt.watch_liveliness()
         rt.announce()
         rt.log.info("recording to %s", path)
         try:
-            while not rt.stop.is_set() and not self.finished(log):
-                rt.heartbeat.beat()
-                try:
-                    item = self.samples.get(timeout=0.2)
-                except queue.Empty:
-                    log.maybe_flush()
-                    continue
-                if len(item) == 2:
-                    self.on_token(*item)
-                else:
-                    self.record(log, *item)
-            self.drain(log)
+            with contextlib.suppress(Stopped):
+                while not self.finished(log):
+                    item = rt.next(0.2, expect=TICK if TICK in rt.inlets else None)
+                    if item is None:
+                        log.maybe_flush()
+                        continue
+                    self.handle(log, item)
+            for item in rt.ready():  # a stop request must not lose what already arrived
+                self.handle(log, item)
             missing = self.missing(log) if not rt.stop.is_set() else {}
             if missing:
                 rt.log.warning(
@@ -139,16 +137,6 @@ class RecorderNode:
                 "wrote %s: %d messages, %d rejected", path, sum(log.counts.values()), sum(log.rejected.values())
             )
             rt.close({"written": dict(log.counts), "rejected_recorded": dict(log.rejected)})
-
-    def drain(self, log: McapLog) -> None:
-        """Write what is still queued (a stop request must not lose what already arrived)."""
-        while True:
-            try:
-                item = self.samples.get_nowait()
-            except queue.Empty:
-                return
-            if len(item) == 3:
-                self.record(log, *item)
 
 
 def main(opts: NodeOptions) -> int:

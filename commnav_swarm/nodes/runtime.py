@@ -10,6 +10,7 @@ Callbacks run on Zenoh threads; they only put items on a thread-safe queue that 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import queue
@@ -22,7 +23,7 @@ from dataclasses import dataclass
 
 import zenoh
 
-from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions
+from commnav_swarm.bus.zenoh_bus import Inlet, Waker, ZenohBus, ZenohOptions
 from commnav_swarm.health import Heartbeat
 from commnav_swarm.keys import Keys
 from commnav_swarm.messages import STOPPED, Message, NodeEvent, RejectedMessage
@@ -38,6 +39,15 @@ class Inbound:
     msg: Message
     publish_ns: int | None
     received_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class RawSample:
+    """Bytes as they arrived on a raw inlet (the recorder decides their validity itself)."""
+
+    key: str
+    payload: bytes
+    publish_ns: int | None
 
 
 @dataclass(frozen=True, slots=True)
@@ -74,7 +84,11 @@ class NodeRuntime:
         self.keys = keys
         self.opts = opts
         self.log = setup_logging(role, name)
-        self.inbox: queue.SimpleQueue[Inbound | Liveness] = queue.SimpleQueue()
+        self.side: queue.SimpleQueue[Liveness] = queue.SimpleQueue()  # from Zenoh callback threads
+        self.inlets: dict[str, Inlet] = {}  # relative pattern → inlet, in subscription order
+        self.raw: set[str] = set()  # patterns whose samples are returned undecoded
+        self._held: tuple[Inlet, tuple[str, bytes, int | None]] | None = None
+        self.waker: Waker | None = None
         self.stop = threading.Event()
         self.rejects: Counter[str] = Counter()
         self._reject_lock = threading.Lock()
@@ -112,6 +126,7 @@ class NodeRuntime:
             if self.stop.is_set():
                 raise Stopped from None
             raise
+        self.waker = Waker(self.bus)
         self.heartbeat.beat()
         return self.bus
 
@@ -131,10 +146,17 @@ class NodeRuntime:
         """Publish a final ``stopped`` event (published count and rejects) and close the session."""
         if self.bus is None:
             return
-        report = {"published": self.bus.published + 1, "rejected": dict(self.rejects), **(detail or {})}
+        report = {
+            "published": self.bus.published + 1,
+            "received": self.received,
+            "rejected": dict(self.rejects),
+            **(detail or {}),
+        }
         try:
             self.event(STOPPED, self.name, json.dumps(report, sort_keys=True))
         finally:
+            if self.waker is not None:
+                self.waker.close()
             self.bus.close()
             self.bus = None
             self.heartbeat.stop()
@@ -142,30 +164,102 @@ class NodeRuntime:
 
     # --- inputs ------------------------------------------------------------------------------------------------
 
-    def subscribe(self, pattern: str) -> None:
-        assert self.bus is not None
-        self.bus.subscribe(pattern, self._on_sample)
+    @property
+    def received(self) -> int:
+        """Samples delivered to this node's inlets so far (wake-ups not counted)."""
+        return sum(inlet.received for inlet in self.inlets.values())
+
+    def subscribe(self, pattern: str, raw: bool = False) -> None:
+        """An inlet on ``pattern`` (relative to the swarm's prefix); ``raw``: hand its samples over undecoded."""
+        assert self.bus is not None and self.waker is not None
+        inlet = self.bus.inlet(f"{self.keys.prefix}/{pattern}")
+        self.inlets[pattern] = inlet
+        self.waker.inlets.append(inlet)
+        if raw:
+            self.raw.add(pattern)
 
     def subscribe_inputs(self) -> None:
         """Subscribe to every key this node reads, as the protocol table lists them for its role and name."""
         for pattern in keyspace.subscriptions(role_of(self.name), self.name):
-            self.subscribe(f"{self.keys.prefix}/{pattern}")
+            self.subscribe(pattern)
 
     def watch_liveliness(self) -> None:
         assert self.bus is not None
 
         def on_change(key: str, alive: bool) -> None:
-            self.inbox.put(Liveness(key.rsplit("/", 1)[-1], alive))
+            self.side.put(Liveness(key.rsplit("/", 1)[-1], alive))
+            if self.waker is not None:
+                self.waker.now()
 
         self.bus.watch_liveliness(self.keys.alive_all, on_change)
 
-    def _on_sample(self, key: str, payload: bytes, publish_ns: int | None) -> None:
+    def _accept(self, pattern: str, sample: tuple[str, bytes, int | None]) -> Inbound | RawSample | None:
+        key, payload, publish_ns = sample
+        if pattern in self.raw:
+            return RawSample(key, payload, publish_ns)
         try:
             msg = self.keys.accept(key, payload, self.robots)
         except RejectedMessage as exc:
             self.reject(exc.reason, key, exc.detail)
-            return
-        self.inbox.put(Inbound(key, msg, publish_ns, time.time()))
+            return None
+        return Inbound(key, msg, publish_ns, time.time())
+
+    def _take(self) -> Inbound | RawSample | Liveness | None:
+        """The next input that is already here: liveliness first, then every inlet but the one a blocking wait
+        returned from, then that wait's sample (so a tick that woke the node is handled after what preceded it on
+        other keys), then the rest."""
+        with contextlib.suppress(queue.Empty):
+            return self.side.get_nowait()
+        held = self._held
+        for pattern, inlet in self.inlets.items():
+            if held is not None and inlet is held[0]:
+                continue
+            while (sample := inlet.take()) is not None:
+                item = self._accept(pattern, sample)
+                if item is not None:
+                    return item
+        if held is not None:
+            self._held = None
+            pattern = next(p for p, i in self.inlets.items() if i is held[0])
+            item = self._accept(pattern, held[1])
+            if item is not None:
+                return item
+            return self._take()
+        return None
+
+    def ready(self) -> list[Inbound | RawSample | Liveness]:
+        """Every input that is already here, without blocking (a stopping node keeps what arrived)."""
+        out = []
+        while (item := self._take()) is not None:
+            out.append(item)
+        return out
+
+    def next(self, timeout_s: float, expect: str | None = None) -> Inbound | RawSample | Liveness | None:
+        """The next input, or None after ``timeout_s``; raises Stopped once the node is asked to stop. While
+        nothing is waiting, it blocks on the inlet ``expect`` (a relative pattern; default the first)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self.heartbeat.beat()
+            if self.stop.is_set():
+                raise Stopped
+            item = self._take()
+            if item is not None:
+                return item
+            remaining = deadline - time.monotonic()
+            if remaining <= 0 or not self.inlets:
+                if remaining > 0:
+                    self.stop.wait(min(remaining, 0.2))
+                    continue
+                return None
+            assert self.waker is not None
+            if remaining < self.waker.idle_s:
+                self.waker.at(deadline)
+            inlet = self.inlets.get(expect) if expect is not None else None
+            if inlet is None:
+                inlet = next(iter(self.inlets.values()))
+            sample = inlet.wait()
+            if sample is not None:
+                self._held = (inlet, sample)
 
     def reject(self, reason: str, key: str, detail: str) -> None:
         """Count one rejected input; the first of each reason is logged (and published as an event)."""
@@ -178,21 +272,6 @@ class NodeRuntime:
             )
             if self.bus is not None:
                 self.event("rejected", self.name, json.dumps({"reason": reason, "key": key, "detail": detail[:200]}))
-
-    def next(self, timeout_s: float) -> Inbound | Liveness | None:
-        """The next inbox item, or None after ``timeout_s``; raises Stopped once the node is asked to stop."""
-        deadline = time.monotonic() + timeout_s
-        while True:
-            self.heartbeat.beat()
-            if self.stop.is_set():
-                raise Stopped
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                return None
-            try:
-                return self.inbox.get(timeout=min(remaining, 0.2))
-            except queue.Empty:
-                continue
 
     # --- outputs -----------------------------------------------------------------------------------------------
 
