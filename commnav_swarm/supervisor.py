@@ -14,6 +14,7 @@ interrupted (every child is stopped and the MCAP file is finished).
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import queue
 import signal
@@ -31,7 +32,7 @@ import zenoh
 
 from commnav_swarm import scenario as scenario_mod
 from commnav_swarm.bus.endpoints import check_listen, check_reachable
-from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions
+from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions, node_environment
 from commnav_swarm.control.registry import ControllerError
 from commnav_swarm.environment import Environment, save_disc
 from commnav_swarm.errors import UsageError
@@ -39,8 +40,8 @@ from commnav_swarm.health import Heartbeat
 from commnav_swarm.history import History, summary
 from commnav_swarm.keys import BASE, CHANNEL, RECORDER, WORLD, Keys, robot_node
 from commnav_swarm.live_view import LiveView, LiveViewUnavailable, require_sdk
-from commnav_swarm.messages import ROBOT_LOST, Estimate, NodeEvent, RejectedMessage, Tick, decode
-from commnav_swarm.metrics import step_sweet_spot_errors_m
+from commnav_swarm.messages import ROBOT_LOST, NodeEvent, RejectedMessage, decode
+from commnav_swarm.nodes.recorder_node import PROGRESS
 from commnav_swarm.options import NodeOptions, UpOptions, node_argv
 from commnav_swarm.paths import output_file
 from commnav_swarm.runs import resolve
@@ -150,7 +151,7 @@ class Supervisor:
         self.children: list[Child] = []
         self.stop = threading.Event()
         self.failures: list[str] = []
-        self.events: queue.SimpleQueue[Tick | Estimate | NodeEvent] = queue.SimpleQueue()
+        self.events: queue.SimpleQueue[NodeEvent] = queue.SimpleQueue()
         self.router: ZenohBus | None = None
         self.monitor: ZenohBus | None = None
         self.node_configs: dict[str, Path] = {}
@@ -193,7 +194,7 @@ class Supervisor:
                 stderr=subprocess.STDOUT,
                 stdin=subprocess.DEVNULL,
                 start_new_session=True,
-                env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                env=node_environment({**os.environ, "PYTHONUNBUFFERED": "1"}),
             )
         self.children.append(Child(role, name, process, log_path))
 
@@ -262,12 +263,9 @@ class Supervisor:
         else:
             config = self.node_configs["supervisor"] if o.secure else o.zenoh_config
             self.monitor = ZenohBus.open(ZenohOptions(connect=(o.connect,), config_file=config))
-        for key, kind in (
-            (self.keys.tick, Tick),
-            (self.keys.estimate, Estimate),
-            (self.keys.prefix + "/event/*", NodeEvent),
-        ):
-            self.monitor.subscribe(key, lambda _k, data, _t, kind=kind: self._observe(data, kind))
+        # Only events: the progress display samples the recorder's ``progress`` events (a few per second) instead of
+        # receiving every tick and estimate of the run.
+        self.monitor.subscribe(self.keys.prefix + "/event/*", lambda _k, data, _t: self._observe(data, NodeEvent))
         if self.live_address is not None:
             self.live = LiveView(self.env, self.keys, *self.live_address)
             self.live.attach(self.monitor)
@@ -381,32 +379,30 @@ class Supervisor:
 
 
 class Progress:
-    """Live figures from ticks and estimates: step, % of robots connected, mean sweet-spot error."""
+    """Live figures from the recorder's ``progress`` events (the ``/metrics`` of the latest recorded step: step,
+    % of robots connected so far, mean sweet-spot error) and the world's ``robot_lost`` events."""
 
     def __init__(self, robots: int, steps: int, sweet_spot_radius_m: float) -> None:
         self.robots = robots
         self.steps = steps
         self.r_s = sweet_spot_radius_m
         self.step = 0
-        self.connected = 0
-        self.reports = 0
+        self.connected_pct = 100.0
         self.sweet_error_m = float("nan")
-        self.target_m: tuple[float, float] | None = None
         self.lost: list[str] = []
 
-    def observe(self, event: Tick | Estimate | NodeEvent) -> bool:
-        if isinstance(event, Tick):
-            self.step = event.step + 1
-            if self.target_m is not None:  # this tick's positions are where step k−1's moves took the robots
-                errors = step_sweet_spot_errors_m(event.positions_m, self.target_m, self.r_s)
-                self.sweet_error_m = sum(errors) / len(errors) if errors else float("nan")
-            self.target_m = event.target_m
+    def observe(self, event: NodeEvent) -> bool:
+        if event.event == PROGRESS and event.sender == RECORDER:
+            try:
+                figures = json.loads(event.detail)
+                self.step = int(figures["step"]) + 1
+                self.sweet_error_m = float(figures.get("mean_sweet_spot_error_m", float("nan")))
+                if "connected_fraction_so_far" in figures:
+                    self.connected_pct = 100.0 * float(figures["connected_fraction_so_far"])
+            except (ValueError, KeyError, TypeError):
+                return False
             return True
-        if isinstance(event, Estimate):
-            self.connected += len(event.connected)
-            self.reports += self.robots
-            return False
-        if event.event == ROBOT_LOST:
+        if event.event == ROBOT_LOST and event.sender == WORLD:
             self.lost.append(event.node)
             return True
         return False
@@ -415,7 +411,7 @@ class Progress:
         return {
             "step": self.step,
             "steps": self.steps,
-            "connected_pct": 100.0 * self.connected / self.reports if self.reports else 100.0,
+            "connected_pct": self.connected_pct,
             "sweet_spot_error_m": self.sweet_error_m,
             "lost": list(self.lost),
         }

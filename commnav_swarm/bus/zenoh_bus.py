@@ -31,6 +31,26 @@ SHARED_MEMORY = "transport/shared_memory"
 maps each pool into every receiver on the host, which took the busiest nodes from ~70 MB to 110–130 MB RSS at 32
 robots, for messages of a few KB that gain nothing from it (and that cross hosts in real deployments anyway)."""
 CONNECT_ATTEMPT_MS = 1000
+RUNTIME_ENV = "ZENOH_RUNTIME"
+NODE_RUNTIME_ENV = "COMMNAV_NODE_RUNTIME"
+"""Set (to a ZENOH_RUNTIME value, or empty for Zenoh's default) to override :data:`NODE_RUNTIME` for the nodes."""
+NODE_RUNTIME = (
+    "(rx: (handover: app), acc: (handover: app), tx: (handover: app), net: (handover: app), app: (worker_threads: 1))"
+)
+"""Zenoh's runtime for a node process (a client with one session): every pool hands over to one application
+worker thread. Set on the nodes only — in the router it serialises every session on one thread."""
+
+
+def node_environment(env: dict[str, str]) -> dict[str, str]:
+    """The environment of a node process: ``env`` with :data:`NODE_RUNTIME` (unless ``env`` sets ZENOH_RUNTIME
+    itself, or COMMNAV_NODE_RUNTIME overrides it)."""
+    out = dict(env)
+    if RUNTIME_ENV in out:
+        return out
+    runtime = out.get(NODE_RUNTIME_ENV, NODE_RUNTIME)
+    if runtime:
+        out[RUNTIME_ENV] = runtime
+    return out
 
 
 @dataclass(frozen=True)
@@ -232,9 +252,7 @@ class ZenohBus:
     def wake(self, inlet: Inlet) -> None:
         """Put an empty wake-up sample that only this session's subscribers (the inlet) receive."""
         with contextlib.suppress(zenoh.ZError):
-            self.session.put(
-                inlet.wake_key, b"", attachment=WAKE, allowed_destination=zenoh.Locality.SESSION_LOCAL
-            )
+            self.session.put(inlet.wake_key, b"", attachment=WAKE, allowed_destination=zenoh.Locality.SESSION_LOCAL)
 
     def subscribe(self, pattern: str, handler: SampleHandler) -> None:
         """Call ``handler(key, payload, publish_time_ns)`` for every PUT on ``pattern`` (on a Zenoh thread)."""

@@ -31,6 +31,10 @@ GRACE_S = 10.0
 LEFT_GRACE_S = 1.0
 """How long the ``stopped`` event of a node whose token is gone may trail the token's withdrawal."""
 MISSING_EXIT = 4
+PROGRESS = "progress"
+"""The event the recorder publishes about the run's progress (the supervisor's display samples it instead of
+receiving every tick and estimate)."""
+PROGRESS_EVERY_S = 0.25
 
 
 class RecorderNode:
@@ -45,6 +49,8 @@ class RecorderNode:
         self.gone_at: dict[str, float] = {}  # node → when its token was withdrawn
         self.published: dict[str, int] = {}  # node → messages it reported publishing in its ``stopped`` event
         self.complete_at: float | None = None
+        self.progress_at = 0.0
+        self.progress_step = -1
 
     def on_token(self, node: str, alive: bool) -> None:
         """A node's liveliness token appeared or was withdrawn."""
@@ -101,6 +107,16 @@ class RecorderNode:
             self.on_token(item.node, item.alive)
         elif isinstance(item, RawSample):
             self.record(log, item.key, item.payload, item.publish_ns)
+            self.report_progress(log)
+
+    def report_progress(self, log: McapLog) -> None:
+        """At most every PROGRESS_EVERY_S, publish the latest finished step's figures (``/metrics``) as an event."""
+        now = time.monotonic()
+        figures = log.last_metrics
+        if figures is None or figures["step"] == self.progress_step or now - self.progress_at < PROGRESS_EVERY_S:
+            return
+        self.progress_at, self.progress_step = now, figures["step"]
+        self.rt.event(PROGRESS, RECORDER, json.dumps(figures, sort_keys=True), step=int(figures["step"]))
 
     def run(self) -> int:
         rt = self.rt

@@ -119,6 +119,7 @@ class McapLog:
         self._steps = StepAssembler(env)
         self._write(self._scene, 0, 0, json.dumps(foxglove_scene.static_scene(env, 0)).encode())
         self._last_tick = -1
+        self.last_metrics: dict[str, Any] | None = None  # the figures of the latest finished step
         self._tick_wall_ns: list[int] = []
         self._writer.flush()
         self._last_flush = time.monotonic()
@@ -195,6 +196,7 @@ class McapLog:
         self.counts[SCENE_TOPIC] += 1
         self._write(self._metrics, view.log_ns, view.log_ns, json.dumps(view.metrics).encode())
         self.counts[METRICS_TOPIC] += 1
+        self.last_metrics = view.metrics
 
     def maybe_flush(self) -> None:
         if time.monotonic() - self._last_flush >= FLUSH_EVERY_S:
