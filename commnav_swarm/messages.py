@@ -122,11 +122,15 @@ PacketMessage = Measurement | LocalEstimate | Control | Beacon
 :mod:`commnav_swarm.protocol.packets`."""
 
 
-class Addressed(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    """One packet inside an Outbox (``peer`` is its destination) or an Inbox (``peer`` is its source)."""
+class Addressed(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True, omit_defaults=True):
+    """One packet inside an Outbox (``peer`` is its destination) or an Inbox (``peer`` is its source).
+
+    In an Inbox of a noise receiver (``channel.receiver = "noise"``) ``snr_db`` is the SNR the receiver measured,
+    from which it knows the noise on the content (:mod:`commnav_swarm.model.comm_noise`); absent otherwise."""
 
     peer: NodeName
     msg: PacketMessage
+    snr_db: float | None = None
 
 
 class Outbox(Message, kw_only=True):
@@ -176,6 +180,12 @@ ROBOT_LOST = "robot_lost"
 """NodeEvent of the world: a robot left the roster (its process died or stalled)."""
 STOPPED = "stopped"
 """A node's last NodeEvent; its detail is a JSON object with the node's published count and rejected inputs."""
+LATE = "late"
+"""NodeEvent under the real-time clock: envelopes that reached this node after their step's deadline; its detail is
+a JSON object ``{"step": k, "lateness_s": [...]}``, one lateness per late envelope."""
+TIMING = "timing"
+"""NodeEvent of the world under the real-time clock, once per step: ``{"step", "reports_on_time",
+"reports_missing", "late_reports_s": [...], "tick_lag_s"}``."""
 
 MESSAGE_TYPES: tuple[type[Message], ...] = (
     Tick,
