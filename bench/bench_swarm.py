@@ -1,10 +1,12 @@
 """The swarm as processes: lockstep steps/s against the cost of bare Zenoh hops, proxy throughput, recorder
 completeness and memory per node — all measured in this run (the machine is shared and noisy).
 
-Run: ``python bench/bench_swarm.py [--steps 400] [--robots 4,16,32]``.
-Goals (issue 3): ≥ 800 steps/s at N = 4 with each step ≤ 2.5× the critical path of bare hops; ≥ 100 steps/s at
-N = 32; proxy ≥ 50 k packets/s with SNR sampling and decision logging; the recorder drops nothing; ≤ 80 MB RSS per
-node.
+Run: ``python bench/bench_swarm.py [--steps 400] [--robots 4,16,32] [--runtime-ab]``.
+Scale goals, each printed beside its figure: a lockstep step at N = 4 ≤ 2× the critical path of bare hops
+measured in the same run; ≥ 100 steps/s at N = 32; N = 64 (preset swarm64) in real time at 10 Hz with ≤ 1 % of
+packets late (the summary's ``late_fraction``); N = 128 (preset swarm128) lockstep completes with ≤ 80 MB peak RSS
+per node. Every run also prints the CPU each process spent per step (from /proc, between the first and the last
+tick) and the deliveries per step (what the nodes say they received), so the remaining time is attributable.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from pathlib import Path
 import numpy as np
 from mcap.reader import make_reader
 
+from commnav_swarm.bus.zenoh_bus import NODE_RUNTIME_ENV
 from commnav_swarm.messages import encode
 from commnav_swarm.recording.mcap_log import TYPES_BY_SCHEMA, WALLCLOCK_METADATA, steps_per_second
 from commnav_swarm.roles import channel, robot, world
@@ -175,13 +178,13 @@ def cpu_per_step(samples: list[tuple[float, dict[str, float]]], first_s: float, 
     return {n: (at(last_s, n) - at(first_s, n)) / max(steps, 1) for n in sorted(names)}
 
 
-def swarm_run(robots: int, steps: int, tmp: Path, extra: tuple[str, ...] = (), env: dict | None = None) -> dict:
+def swarm_run(steps: int, tmp: Path, extra: tuple[str, ...] = (), env: dict | None = None) -> dict:
     """One `commnav up` run: steps/s from the router timestamps of the ticks, peak RSS and CPU per step of every
     process (router + supervisor included), deliveries per step (what the nodes say they received), drop check."""
-    record = tmp / f"n{robots}{'-'.join(extra)}.mcap"
+    record = tmp / f"run{len(list(tmp.glob('*.mcap')))}.mcap"
+    argv = [sys.executable, "-m", "commnav_cli.app", "up", "--steps", str(steps), "--record", str(record), "--json"]
     proc = subprocess.Popen(
-        [sys.executable, "-m", "commnav_cli.app", "up", "--robots", str(robots), "--steps", str(steps)]
-        + ["--record", str(record), "--json", *extra],
+        [*argv, *extra],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -261,11 +264,35 @@ def proxy_throughput(phases: int) -> float:
     return done / (time.perf_counter() - t0)
 
 
+def scale_run(label: str, robots: int | None, steps: int, tmp: Path, *extra: str, env: dict | None = None) -> dict:
+    """One swarm run, printed with its throughput, deliveries, memory and CPU per process per step."""
+    args = tuple(extra) + (() if robots is None else ("--robots", str(robots)))
+    r = swarm_run(steps, tmp, args, env)
+    rss = r["peak_rss_mb"]
+    print(
+        f"{label}: {r['steps_per_s']:6.1f} steps/s = {1e3 / r['steps_per_s']:6.2f} ms/step; "
+        f"{r['publications_per_step']:.0f} publications, {r['deliveries_per_step']:.0f} deliveries per step; "
+        f"peak RSS per node max {max(rss.values()):.0f} MB (median {statistics.median(rss.values()):.0f} MB); "
+        f"recorder dropped {sum(r['dropped_by_recorder'].values())} messages"
+    )
+    print_cpu(label, r["cpu_per_step_s"])
+    return r
+
+
+def goal(text: str, met: bool) -> str:
+    return f"{text}  [{'met' if met else 'MISSED'}]"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--steps", type=int, default=400)
-    parser.add_argument("--robots", default="4,16,32")
+    parser.add_argument("--robots", default="4,16,32", help="lockstep fig3 runs (N = 4 and 32 give two goals)")
     parser.add_argument("--pings", type=int, default=2000)
+    parser.add_argument("--realtime-steps", type=int, default=150, help="N = 64 at 10 Hz (0 skips it)")
+    parser.add_argument("--large-steps", type=int, default=100, help="N = 128 lockstep (0 skips it)")
+    parser.add_argument(
+        "--runtime-ab", action="store_true", help="also run N = 4 and 32 with Zenoh's default runtime in the nodes"
+    )
     args = parser.parse_args()
 
     direct, _ = ping_pong(relay=False, n=args.pings)
@@ -284,25 +311,68 @@ def main() -> None:
         f"(≤ {1 / critical:.0f} steps/s at best)"
     )
 
-    with tempfile.TemporaryDirectory() as tmp:
+    goals: list[str] = []
+    with tempfile.TemporaryDirectory() as tmp_name:
+        tmp = Path(tmp_name)
+        runs = {}
         for n in (int(x) for x in args.robots.split(",")):
-            r = swarm_run(n, args.steps, Path(tmp))
-            step_s = 1 / r["steps_per_s"]
-            rss = r["peak_rss_mb"]
-            print(
-                f"fig3 lockstep, N = {n:>2}: {r['steps_per_s']:6.1f} steps/s = {step_s * 1e3:6.2f} ms/step = "
-                f"{step_s / critical:4.1f}× the critical path; {r['publications_per_step']:.0f} publications and {r['deliveries_per_step']:.0f} deliveries per step; "
-                f"peak RSS per node max {max(rss.values()):.0f} MB "
-                f"(median {statistics.median(rss.values()):.0f} MB); recorder dropped "
-                f"{sum(r['dropped_by_recorder'].values())} messages"
+            runs[n] = scale_run(f"fig3 lockstep, N = {n:>3}", n, args.steps, tmp, "--scenario", "fig3")
+        if args.runtime_ab:
+            default_env = {**os.environ, NODE_RUNTIME_ENV: ""}
+            for n in (4, 32):
+                scale_run(
+                    f"fig3 lockstep, N = {n:>3}, Zenoh's default runtime in the nodes",
+                    n,
+                    args.steps,
+                    tmp,
+                    "--scenario",
+                    "fig3",
+                    env=default_env,
+                )
+        if 4 in runs:
+            ratio = (1 / runs[4]["steps_per_s"]) / critical
+            goals.append(
+                goal(f"N = 4 lockstep step = {ratio:.1f}× the critical path of bare hops (goal ≤ 2×)", ratio <= 2)
             )
-            print_cpu(f"N = {n}", r["cpu_per_step_s"])
+        if 32 in runs:
+            rate = runs[32]["steps_per_s"]
+            goals.append(goal(f"N = 32 lockstep: {rate:.0f} steps/s (goal ≥ 100)", rate >= 100))
+        if args.realtime_steps:
+            r = scale_run(
+                "swarm64 real time 10 Hz, N =  64",
+                None,
+                args.realtime_steps,
+                tmp,
+                "--scenario",
+                "swarm64",
+                "--clock",
+                "realtime",
+                "--rate",
+                "10",
+            )
+            late = r["summary"].get("late_fraction")
+            steps_done = r["summary"]["steps"]
+            ok = late is not None and late <= 0.01 and steps_done == args.realtime_steps
+            late_text = "n/a" if late is None else f"{100 * late:.2f} %"
+            goals.append(
+                goal(f"N = 64 real time at 10 Hz: {steps_done} steps, late packets {late_text} (goal ≤ 1 %)", ok)
+            )
+        if args.large_steps:
+            r = scale_run("swarm128 lockstep, N = 128", None, args.large_steps, tmp, "--scenario", "swarm128")
+            worst = max(r["peak_rss_mb"].values())
+            done = r["summary"]["steps"] == args.large_steps
+            goals.append(
+                goal(
+                    f"N = 128 lockstep completed {r['summary']['steps']} steps, peak RSS per node ≤ {worst:.0f} MB "
+                    "(goal: completes, ≤ 80 MB)",
+                    done and worst <= 80,
+                )
+            )
     rate = proxy_throughput(phases=40)
     print(f"proxy work per packet (SNR sampling + decision + encoding): {rate / 1e3:.0f} k packets/s")
-    print(
-        "goals: ≥ 800 steps/s and ≤ 2.5× at N = 4; ≥ 100 steps/s at N = 32; proxy ≥ 50 k packets/s; "
-        "no recorder drops; ≤ 80 MB RSS per node"
-    )
+    print("scale goals (issue 13), measured in this run:")
+    for line in goals:
+        print("  " + line)
 
 
 if __name__ == "__main__":
