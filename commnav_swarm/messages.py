@@ -174,6 +174,23 @@ class NodeEvent(Message, kw_only=True):
     detail: str = ""
 
 
+class Relayed(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """One sample as it went over the bus: its key below ``commnav/<swarm>/`` and its bytes — verbatim JSON when they
+    decoded as the key's message, else base64 (garbage is relayed too, for the recorder to file)."""
+
+    key: str
+    json: msgspec.Raw = msgspec.Raw(b"null")  # (a Raw field cannot be optional in msgspec: null when b64 is set)
+    b64: str | None = None
+
+
+class Relay(Message, kw_only=True):
+    """The samples a node received or published on keys the recorder does not subscribe to (robots' outboxes and
+    reports, the proxy's inboxes), handed to the recorder in one message per step instead of one delivery each."""
+
+    description: ClassVar[str] = "samples of other keys, byte for byte, relayed to the recorder"
+    items: tuple[Relayed, ...] = ()
+
+
 RUN_COMPLETE = "run_complete"
 """NodeEvent of the world, at step K: every step of the run closed."""
 ROBOT_LOST = "robot_lost"
@@ -200,6 +217,7 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     Inbox,
     LinkBatch,
     NodeEvent,
+    Relay,
 )
 
 JSON_SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"

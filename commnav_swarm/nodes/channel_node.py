@@ -1,7 +1,8 @@
 """The channel-proxy process: the only path between communicating nodes.
 
 Subscribes: ``tick`` (true positions for the SNR), ``tx/*`` (every node's Outbox), ``event/world``, liveliness.
-Publishes: ``rx/<dst>`` (an Inbox per receiving node), ``links`` (the decision on every packet of a phase).
+Publishes: ``rx/<dst>`` (an Inbox per receiving node), ``links`` (the decision on every packet of a phase),
+``log/channel`` (once per step, every outbox it received and every inbox it sent, relayed to the recorder).
 
 Routing is :mod:`commnav_swarm.roles.channel` — the same functions the simulator calls, with the same keyed random
 streams. Lockstep: the up phase is routed once the outbox of every live robot of the tick is in, the down phase once
@@ -99,6 +100,7 @@ class ChannelNode(NodeLoop):
                 up = channel.route_up(self.collect(k, "route_up", robots), tick, self.env)
                 self.publish(up)
                 self.publish(channel.route_down(self.collect(k, "route_down", {BASE}), tick, self.env, up.held))
+                self.rt.flush_relay(k)  # the step's outboxes and inboxes, for the recorder
             self.ticks.pop(self.step, None)
             self.routed = {r for r in self.routed if r[0] >= self.step}
             self.step += 1
@@ -111,6 +113,7 @@ class ChannelNode(NodeLoop):
             lambda: self.step + 1 in self.ticks or self.finished, time.monotonic() + max(0.0, end - time.time())
         )
         self.flush_late(tick.step)
+        self.rt.flush_relay(tick.step)
 
 
 main = main_of(ChannelNode)

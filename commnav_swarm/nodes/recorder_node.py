@@ -14,16 +14,23 @@ footer are written by :meth:`McapLog.close`.
 
 from __future__ import annotations
 
+import base64
 import contextlib
+import heapq
+import itertools
 import json
 import time
+from collections import deque
 from pathlib import Path
 
+import msgspec
+
 from commnav_swarm.keys import RECORDER, WORLD
-from commnav_swarm.messages import RUN_COMPLETE, STOPPED, NodeEvent, RejectedMessage, decode
+from commnav_swarm.messages import RUN_COMPLETE, STOPPED, NodeEvent, RejectedMessage, Relay, decode
 from commnav_swarm.nodes.common import TICK, NodeOptions
 from commnav_swarm.nodes.runtime import Inbound, Liveness, NodeRuntime, RawSample, Stopped
 from commnav_swarm.protocol import keyspace
+from commnav_swarm.protocol.names import role_of
 from commnav_swarm.recording.mcap_log import McapLog
 
 GRACE_S = 10.0
@@ -49,6 +56,11 @@ class RecorderNode:
         self.gone_at: dict[str, float] = {}  # node → when its token was withdrawn
         self.published: dict[str, int] = {}  # node → messages it reported publishing in its ``stopped`` event
         self.complete_at: float | None = None
+        self.relay_prefix = self.rt.keys.prefix + "/log/"
+        self.event_prefix = self.rt.keys.prefix + "/event/"
+        self.ticks: deque[RawSample] = deque()
+        self.held: list[tuple[int, int, RawSample]] = []  # (step, arrival, sample) waiting for their tick
+        self.arrival = itertools.count()
         self.progress_at = 0.0
         self.progress_step = -1
 
@@ -62,9 +74,34 @@ class RecorderNode:
             self.gone_at[node] = time.monotonic()
 
     def record(self, log: McapLog, key: str, payload: bytes, publish_ns: int | None = None) -> None:
-        """Write one sample; valid lifecycle events also move the recording towards its end."""
-        if log.write(key, payload, publish_ns):  # only valid messages can end the recording
+        """Write one sample; valid lifecycle events also move the recording towards its end. A relay
+        (``log/<node>``) is unpacked: each sample it carries is written as if it had arrived on its own key."""
+        if key.startswith(self.relay_prefix):
+            self.unpack(log, key, payload)
+        elif log.write(key, payload, publish_ns):  # only valid messages can end the recording
             self.note(key, payload)
+
+    def unpack(self, log: McapLog, key: str, payload: bytes) -> None:
+        """The samples of a relay, each on its own channel (checked like any other sample); a relay that does not
+        decode, or a sample of a family its sender does not relay, is filed as rejected."""
+        prefix = self.rt.keys.prefix
+        try:
+            relay = self.rt.keys.accept(key, payload, len(self.scn.robots))
+        except RejectedMessage as exc:
+            log.reject(key, payload, exc.reason, exc.detail)
+            return
+        assert isinstance(relay, Relay)
+        allowed = keyspace.relayed_by(role_of(relay.sender))
+        for item in relay.items:
+            try:
+                data = bytes(item.json) if item.b64 is None else base64.b64decode(item.b64, validate=True)
+            except ValueError:
+                log.reject(f"{prefix}/{item.key}", b"", "malformed", f"relayed by {relay.sender}: not base64")
+                continue
+            if item.key.split("/", 1)[0] not in allowed:
+                log.reject(f"{prefix}/{item.key}", data, "not_relayed", f"{relay.sender} does not relay this key")
+                continue
+            self.record(log, f"{prefix}/{item.key}", data)
 
     def note(self, key: str, payload: bytes) -> None:
         """Track lifecycle events (run_complete, stopped) from what is being recorded."""
@@ -106,8 +143,31 @@ class RecorderNode:
         if isinstance(item, Liveness):
             self.on_token(item.node, item.alive)
         elif isinstance(item, RawSample):
-            self.record(log, item.key, item.payload, item.publish_ns)
+            self.order(log, item)
             self.report_progress(log)
+
+    def order(self, log: McapLog, item: RawSample | None) -> None:
+        """Write samples in step order across the recorder's inlets: ticks in their order, and every other sample
+        once the tick of its step (or the one before) is written — separate inlets do not keep the order in which
+        the router forwarded samples of different keys, and a recorder that fell behind drains one inlet at a time.
+        Events and samples whose step cannot be read are written at once; ``item`` None writes everything held
+        (the end of the recording)."""
+        if item is not None and item.key == self.rt.keys.tick:
+            self.ticks.append(item)
+        elif item is not None:
+            step = None if item.key.startswith(self.event_prefix) else _step_of(item.payload)
+            if step is None:
+                self.record(log, item.key, item.payload, item.publish_ns)
+            else:
+                heapq.heappush(self.held, (step, next(self.arrival), item))
+        while True:
+            while self.held and (self.held[0][0] <= log.last_tick + 1 or (item is None and not self.ticks)):
+                held = heapq.heappop(self.held)[2]
+                self.record(log, held.key, held.payload, held.publish_ns)
+            if not self.ticks:
+                return
+            tick = self.ticks.popleft()
+            self.record(log, tick.key, tick.payload, tick.publish_ns)
 
     def report_progress(self, log: McapLog) -> None:
         """At most every PROGRESS_EVERY_S, publish the latest finished step's figures (``/metrics``) as an event."""
@@ -132,13 +192,19 @@ class RecorderNode:
         try:
             with contextlib.suppress(Stopped):
                 while not self.finished(log):
-                    item = rt.next(0.2, expect=TICK if TICK in rt.inlets else None)
-                    if item is None:
-                        log.maybe_flush()
+                    # Everything that arrived on other keys before the next tick goes first: the router forwards in
+                    # order, but each key has its own inlet here.
+                    for item in rt.take_others(TICK):
+                        self.handle(log, item)
+                    tick = rt.take_from(TICK)
+                    if tick is not None:
+                        self.handle(log, tick)
                         continue
-                    self.handle(log, item)
+                    rt.block_on(TICK, 0.2)
+                    log.maybe_flush()
             for item in rt.ready():  # a stop request must not lose what already arrived
                 self.handle(log, item)
+            self.order(log, None)
             missing = self.missing(log) if not rt.stop.is_set() else {}
             if missing:
                 rt.log.warning(
@@ -153,6 +219,21 @@ class RecorderNode:
                 "wrote %s: %d messages, %d rejected", path, sum(log.counts.values()), sum(log.rejected.values())
             )
             rt.close({"written": dict(log.counts), "rejected_recorded": dict(log.rejected)})
+
+
+class _Stepped(msgspec.Struct):
+    step: int
+
+
+_step_decoder = msgspec.json.Decoder(_Stepped)
+
+
+def _step_of(payload: bytes) -> int | None:
+    """The ``step`` of a JSON message (None if the bytes are not a JSON object with an integer step)."""
+    try:
+        return _step_decoder.decode(payload).step
+    except (msgspec.DecodeError, msgspec.ValidationError):
+        return None
 
 
 def main(opts: NodeOptions) -> int:

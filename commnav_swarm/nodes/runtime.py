@@ -10,6 +10,7 @@ Callbacks run on Zenoh threads; they only put items on a thread-safe queue that 
 
 from __future__ import annotations
 
+import base64
 import contextlib
 import json
 import logging
@@ -21,12 +22,13 @@ import time
 from collections import Counter
 from dataclasses import dataclass
 
+import msgspec
 import zenoh
 
 from commnav_swarm.bus.zenoh_bus import Inlet, Waker, ZenohBus, ZenohOptions
 from commnav_swarm.health import Heartbeat
 from commnav_swarm.keys import Keys
-from commnav_swarm.messages import STOPPED, Message, NodeEvent, RejectedMessage
+from commnav_swarm.messages import STOPPED, Message, NodeEvent, RejectedMessage, Relay, Relayed, encode
 from commnav_swarm.protocol import keyspace
 from commnav_swarm.protocol.names import role_of
 
@@ -89,6 +91,10 @@ class NodeRuntime:
         self.raw: set[str] = set()  # patterns whose samples are returned undecoded
         self._held: tuple[Inlet, tuple[str, bytes, int | None]] | None = None
         self.waker: Waker | None = None
+        self.relaying = frozenset(keyspace.relayed_by(role))  # key families this node relays to the recorder
+        self.relay: list[Relayed] = []  # samples of those families since the last flush_relay
+        self.relays_sent = 0
+        self.last_step = 0  # the step of the latest message this node published (stamps its last relay)
         self.stop = threading.Event()
         self.rejects: Counter[str] = Counter()
         self._reject_lock = threading.Lock()
@@ -146,8 +152,9 @@ class NodeRuntime:
         """Publish a final ``stopped`` event (published count and rejects) and close the session."""
         if self.bus is None:
             return
+        self.flush_relay(self.last_step)
         report = {
-            "published": self.bus.published + 1,
+            "published": self.bus.published - self.relays_sent + 1,  # relays are envelopes, not messages
             "received": self.received,
             "rejected": dict(self.rejects),
             **(detail or {}),
@@ -197,11 +204,16 @@ class NodeRuntime:
         key, payload, publish_ns = sample
         if pattern in self.raw:
             return RawSample(key, payload, publish_ns)
+        relative = self.keys.relative(key)
         try:
             msg = self.keys.accept(key, payload, self.robots)
         except RejectedMessage as exc:
+            if relative.split("/", 1)[0] in self.relaying:  # garbage too: the recorder files it
+                self.relay.append(Relayed(key=relative, b64=base64.b64encode(payload).decode()))
             self.reject(exc.reason, key, exc.detail)
             return None
+        if relative.split("/", 1)[0] in self.relaying:
+            self.relay.append(Relayed(key=relative, json=msgspec.Raw(payload)))
         return Inbound(key, msg, publish_ns, time.time())
 
     def _take(self) -> Inbound | RawSample | Liveness | None:
@@ -226,6 +238,47 @@ class NodeRuntime:
                 return item
             return self._take()
         return None
+
+    def take_from(self, pattern: str) -> Inbound | RawSample | None:
+        """The next input already waiting on inlet ``pattern`` (None if none)."""
+        inlet = self.inlets[pattern]
+        if self._held is not None and self._held[0] is inlet:
+            sample, self._held = self._held[1], None
+            item = self._accept(pattern, sample)
+            if item is not None:
+                return item
+        while (sample := inlet.take()) is not None:
+            item = self._accept(pattern, sample)
+            if item is not None:
+                return item
+        return None
+
+    def take_others(self, pattern: str) -> list[Inbound | RawSample | Liveness]:
+        """Every input already waiting anywhere but on inlet ``pattern`` (liveliness first)."""
+        out: list[Inbound | RawSample | Liveness] = []
+        with contextlib.suppress(queue.Empty):
+            while True:
+                out.append(self.side.get_nowait())
+        for other in self.inlets:
+            if other != pattern:
+                while (item := self.take_from(other)) is not None:
+                    out.append(item)
+        return out
+
+    def block_on(self, pattern: str, timeout_s: float) -> None:
+        """Wait (GIL released) until a sample arrives on inlet ``pattern`` or the waker rings (at the latest after
+        ``timeout_s``); the sample stays for :meth:`take_from`. Raises Stopped once the node is asked to stop."""
+        self.heartbeat.beat()
+        if self.stop.is_set():
+            raise Stopped
+        assert self.waker is not None
+        if timeout_s < self.waker.idle_s:
+            self.waker.at(time.monotonic() + timeout_s)
+        inlet = self.inlets[pattern]
+        if self._held is None:
+            sample = inlet.wait()
+            if sample is not None:
+                self._held = (inlet, sample)
 
     def ready(self) -> list[Inbound | RawSample | Liveness]:
         """Every input that is already here, without blocking (a stopping node keeps what arrived)."""
@@ -277,7 +330,23 @@ class NodeRuntime:
 
     def publish(self, key: str, msg: Message) -> None:
         assert self.bus is not None
-        self.bus.publish(key, msg)
+        self.last_step = max(self.last_step, msg.step)
+        relative = self.keys.relative(key)
+        if relative.split("/", 1)[0] in self.relaying:
+            data = encode(msg)
+            self.bus.publish_bytes(key, data)
+            self.relay.append(Relayed(key=relative, json=msgspec.Raw(data)))
+        else:
+            self.bus.publish(key, msg)
+
+    def flush_relay(self, step: int) -> None:
+        """Hand the recorder what this node relays (:func:`keyspace.relayed_by`) since the last flush, in one
+        ``log/<name>`` message (nothing if there was nothing)."""
+        if not self.relay:
+            return
+        items, self.relay = tuple(self.relay), []
+        self.relays_sent += 1
+        self.publish(self.keys.prefix + f"/log/{self.name}", Relay(step=step, sender=self.name, items=items))
 
     def event(self, event: str, node: str, detail: str = "", step: int = 0) -> None:
         """Publish a NodeEvent on ``event/<this node>``."""

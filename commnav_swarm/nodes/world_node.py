@@ -1,7 +1,8 @@
 """The world process: owns the clock, the true target and the roster; hands out robot ids.
 
 Subscribes: ``report/*`` (robots' new positions), liveliness ``alive/*``.
-Publishes: ``tick`` (opens each step), ``event/world`` (robot joined/lost, timing, run_complete).
+Publishes: ``tick`` (opens each step), ``event/world`` (robot joined/lost, timing, run_complete), ``log/world``
+(before each tick, the reports of the step before, relayed to the recorder).
 Serves: ``claim/*`` (a robot without ``--id`` asks for a free one).
 
 Lockstep: tick k is published once every live robot has reported step k − 1 (a robot whose token disappears, or
@@ -133,8 +134,10 @@ class WorldNode(NodeLoop):
             tick = world.tick(self.state, self.env)
             if self.opts.realtime:
                 tick = msgspec.structs.replace(tick, wall_time_s=self.t0 + k * self.period_s, period_s=self.period_s)
+            rt.flush_relay(max(k - 1, 0))  # step k − 1's reports reach the recorder before tick k
             rt.publish(rt.keys.tick, tick)
             self.close_step(k)
+        rt.flush_relay(self.scn.steps - 1)
         rt.event(RUN_COMPLETE, WORLD, json.dumps({"steps": self.scn.steps}), step=self.scn.steps)
         rt.log.info("run complete")
         return 0

@@ -9,6 +9,11 @@ A pattern's last chunk may be a variable in angle brackets. For ``tx/<src>``, ``
 ``alive/<node>`` it names the publishing node (``sender=None``); ``rx/<dst>`` is published by the channel proxy and
 names its receiver. A reader is a role and which keys of the family it reads: ``*`` all of them, ``self`` the one
 naming the reader, or one fixed node (``event/world``).
+
+The recorder subscribes to the families it reads like any node; the per-robot families (outboxes, inboxes, reports)
+reach it relayed instead (``relayed_by``): the node that reads or publishes all of them anyway (the proxy, the world)
+hands the recorder every sample of the step, byte for byte, in one ``log/<node>`` message, which saves the swarm
+about three deliveries per robot and step.
 """
 
 from __future__ import annotations
@@ -16,13 +21,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from commnav_swarm.messages import Estimate, Inbox, LinkBatch, Message, NodeEvent, Outbox, RobotReport, Tick
+from commnav_swarm.messages import Estimate, Inbox, LinkBatch, Message, NodeEvent, Outbox, Relay, RobotReport, Tick
 from commnav_swarm.protocol.names import BASE, CHANNEL, RECORDER, ROBOT, SUPERVISOR, WORLD
 
 NODE_ROLES = (WORLD, CHANNEL, BASE, ROBOT, RECORDER)
 """Roles that run as nodes of the swarm (every one publishes events and holds a liveliness token)."""
-AUDITORS = (RECORDER,)
-"""Roles that subscribe to the whole key space (``**``): the recorder files garbage on unknown keys too."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -41,6 +44,7 @@ class KeySpec:
     publishers: tuple[str, ...]  # roles
     readers: tuple[Reader, ...]
     sender: str | None = None  # the node that sends every key of the family, or None: the variable chunk names it
+    relayed_by: str | None = None  # the role that relays this family to the recorder (in ``log/<node>``)
     note: str = ""  # what the README says instead of the message type (queries, tokens)
     publisher_note: str = ""  # what the README says about the publishers, where the roles alone would not say it
 
@@ -59,18 +63,19 @@ def _readers(*roles: str, which: str = "*") -> tuple[Reader, ...]:
 
 KEYS: tuple[KeySpec, ...] = (
     KeySpec("tick", "put", Tick, (WORLD,), _readers(ROBOT, CHANNEL, BASE, RECORDER, SUPERVISOR), sender=WORLD),
-    KeySpec("tx/<src>", "put", Outbox, (ROBOT, BASE), _readers(CHANNEL, RECORDER)),
+    KeySpec("tx/<src>", "put", Outbox, (ROBOT, BASE), _readers(CHANNEL), relayed_by=CHANNEL),
     KeySpec(
         "rx/<dst>",
         "put",
         Inbox,
         (CHANNEL,),
-        (*_readers(BASE, ROBOT, which="self"), Reader(RECORDER)),
+        _readers(BASE, ROBOT, which="self"),
         sender=CHANNEL,
+        relayed_by=CHANNEL,
     ),
     KeySpec("links", "put", LinkBatch, (CHANNEL,), _readers(RECORDER, SUPERVISOR), sender=CHANNEL),
     KeySpec("estimate", "put", Estimate, (BASE,), _readers(RECORDER, SUPERVISOR), sender=BASE),
-    KeySpec("report/<robot>", "put", RobotReport, (ROBOT,), _readers(WORLD, RECORDER, SUPERVISOR)),
+    KeySpec("report/<robot>", "put", RobotReport, (ROBOT,), _readers(WORLD, SUPERVISOR), relayed_by=WORLD),
     KeySpec(
         "event/<node>",
         "put",
@@ -78,6 +83,7 @@ KEYS: tuple[KeySpec, ...] = (
         NODE_ROLES,
         (*_readers(RECORDER, SUPERVISOR), *_readers(ROBOT, CHANNEL, BASE, which=WORLD)),
     ),
+    KeySpec("log/<node>", "put", Relay, (CHANNEL, WORLD), _readers(RECORDER)),
     KeySpec(
         "claim/<token>",
         "query",
@@ -118,8 +124,6 @@ def _instance(spec: KeySpec, which: str, name: str) -> str:
 
 def subscriptions(role: str, name: str) -> list[str]:
     """The message keys (relative patterns) a node of ``role`` named ``name`` subscribes to."""
-    if role in AUDITORS:
-        return ["**"]
     return [
         _instance(spec, reader.which, name)
         for spec in KEYS
@@ -127,6 +131,11 @@ def subscriptions(role: str, name: str) -> list[str]:
         for reader in spec.readers
         if reader.role == role
     ]
+
+
+def relayed_by(role: str) -> tuple[str, ...]:
+    """The key families (heads: ``tx``, ``rx``, ``report``) a node of ``role`` relays to the recorder."""
+    return tuple(spec.head for spec in KEYS if spec.relayed_by == role)
 
 
 def publications(role: str, name: str) -> list[str]:
@@ -170,6 +179,8 @@ def readme_table() -> str:
             elif which != "*":
                 text = f"{text} (`{spec.head}/{which}`)"
             readers.append(text)
+        if spec.relayed_by is not None:
+            readers.append(f"recorder (relayed by {spec.relayed_by} in `log/{spec.relayed_by}`)")
         publishers = spec.publisher_note or _role_list(spec.publishers)
         rows.append(f"| `{spec.pattern}` | {kind} | {publishers} | {'; '.join(readers)} |")
     return "\n".join(rows)

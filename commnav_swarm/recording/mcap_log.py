@@ -153,17 +153,7 @@ class McapLog:
             if problem is not None:
                 raise RejectedMessage(*problem)
         except RejectedMessage as exc:
-            self.rejected[exc.reason] += 1
-            record = {
-                "key": key,
-                "reason": exc.reason,
-                "detail": exc.detail[:300],
-                "size": len(payload),
-                "head_b64": base64.b64encode(payload[:256]).decode(),
-            }
-            run_ns = max(self._last_tick, 0) * self.dt_ns
-            self._write(self._rejected, run_ns, run_ns, json.dumps(record).encode())
-            self.counts[REJECTED_TOPIC] += 1
+            self.reject(key, payload, exc.reason, exc.detail)
             return False
         channel = self._channels.get(topic)
         if channel is None:
@@ -176,6 +166,25 @@ class McapLog:
             self._write_view(view)
         self.maybe_flush()
         return True
+
+    def reject(self, key: str, payload: bytes, reason: str, detail: str) -> None:
+        """File bytes that are not a valid message of their key under ``/_rejected`` (at the current run time)."""
+        self.rejected[reason] += 1
+        record = {
+            "key": key,
+            "reason": reason,
+            "detail": detail[:300],
+            "size": len(payload),
+            "head_b64": base64.b64encode(payload[:256]).decode(),
+        }
+        run_ns = max(self._last_tick, 0) * self.dt_ns
+        self._write(self._rejected, run_ns, run_ns, json.dumps(record).encode())
+        self.counts[REJECTED_TOPIC] += 1
+
+    @property
+    def last_tick(self) -> int:
+        """The step of the latest tick written (−1 before the first)."""
+        return self._last_tick
 
     def _step_error(self, msg: Any) -> tuple[str, str] | None:
         """A message far from the run's current step (ticks must come in order); events are exempt."""
