@@ -175,12 +175,15 @@ class NodeEvent(Message, kw_only=True):
 
 
 class Relayed(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    """One sample as it went over the bus: its key below ``commnav/<swarm>/`` and its bytes — verbatim JSON when they
-    decoded as the key's message, else base64 (garbage is relayed too, for the recorder to file)."""
+    """One sample as it went over the bus: its key below ``commnav/<swarm>/`` and its bytes verbatim when they
+    decoded as the key's message; garbage is relayed too, for the recorder to file, as the reason the relaying node
+    rejected it, its size and its first bytes (base64), like the recorder's own ``/_rejected`` records."""
 
     key: str
-    json: msgspec.Raw = msgspec.Raw(b"null")  # (a Raw field cannot be optional in msgspec: null when b64 is set)
-    b64: str | None = None
+    json: msgspec.Raw = msgspec.Raw(b"null")  # (a Raw field cannot be optional in msgspec: null for garbage)
+    rejected: str | None = None
+    size: int = 0
+    head_b64: str = ""
 
 
 class Relay(Message, kw_only=True):

@@ -93,14 +93,18 @@ class RecorderNode:
         assert isinstance(relay, Relay)
         allowed = keyspace.relayed_by(role_of(relay.sender))
         for item in relay.items:
-            try:
-                data = bytes(item.json) if item.b64 is None else base64.b64decode(item.b64, validate=True)
-            except ValueError:
-                log.reject(f"{prefix}/{item.key}", b"", "malformed", f"relayed by {relay.sender}: not base64")
-                continue
+            key = f"{prefix}/{item.key}"
             if item.key.split("/", 1)[0] not in allowed:
-                log.reject(f"{prefix}/{item.key}", data, "not_relayed", f"{relay.sender} does not relay this key")
+                log.reject(key, bytes(item.json), "not_relayed", f"{relay.sender} does not relay this key")
                 continue
+            if item.rejected is not None:
+                try:
+                    head = base64.b64decode(item.head_b64, validate=True)
+                except ValueError:
+                    head = b""
+                log.reject(key, head, item.rejected, f"rejected by {relay.sender}", size=item.size)
+                continue
+            data = bytes(item.json)
             self.record(log, f"{prefix}/{item.key}", data)
 
     def note(self, key: str, payload: bytes) -> None:

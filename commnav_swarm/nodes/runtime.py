@@ -60,6 +60,12 @@ class Liveness:
     alive: bool
 
 
+RELAY_BYTES = 256 * 1024
+"""A relay is sent early once it holds this many bytes (a step of a large swarm, or a burst of garbage)."""
+REJECTED_HEAD_BYTES = 256
+"""How much of a rejected sample is relayed (as the recorder keeps of its own rejects)."""
+
+
 class Stopped(Exception):
     """The node was asked to stop (SIGINT/SIGTERM) while waiting."""
 
@@ -94,6 +100,7 @@ class NodeRuntime:
         self.relaying = frozenset(keyspace.relayed_by(role))  # key families this node relays to the recorder
         self.relay: list[Relayed] = []  # samples of those families since the last flush_relay
         self.relays_sent = 0
+        self.relay_bytes = 0
         self.last_step = 0  # the step of the latest message this node published (stamps its last relay)
         self.stop = threading.Event()
         self.rejects: Counter[str] = Counter()
@@ -209,11 +216,12 @@ class NodeRuntime:
             msg = self.keys.accept(key, payload, self.robots)
         except RejectedMessage as exc:
             if relative.split("/", 1)[0] in self.relaying:  # garbage too: the recorder files it
-                self.relay.append(Relayed(key=relative, b64=base64.b64encode(payload).decode()))
+                head = base64.b64encode(payload[:REJECTED_HEAD_BYTES]).decode()
+                self._relay(Relayed(key=relative, rejected=exc.reason, size=len(payload), head_b64=head), 0)
             self.reject(exc.reason, key, exc.detail)
             return None
         if relative.split("/", 1)[0] in self.relaying:
-            self.relay.append(Relayed(key=relative, json=msgspec.Raw(payload)))
+            self._relay(Relayed(key=relative, json=msgspec.Raw(payload)), len(payload))
         return Inbound(key, msg, publish_ns, time.time())
 
     def _take(self) -> Inbound | RawSample | Liveness | None:
@@ -335,16 +343,22 @@ class NodeRuntime:
         if relative.split("/", 1)[0] in self.relaying:
             data = encode(msg)
             self.bus.publish_bytes(key, data)
-            self.relay.append(Relayed(key=relative, json=msgspec.Raw(data)))
+            self._relay(Relayed(key=relative, json=msgspec.Raw(data)), len(data))
         else:
             self.bus.publish(key, msg)
+
+    def _relay(self, item: Relayed, size: int) -> None:
+        self.relay.append(item)
+        self.relay_bytes += size + REJECTED_HEAD_BYTES
+        if self.relay_bytes > RELAY_BYTES:  # keep every relay well below MAX_PAYLOAD_BYTES
+            self.flush_relay(self.last_step)
 
     def flush_relay(self, step: int) -> None:
         """Hand the recorder what this node relays (:func:`keyspace.relayed_by`) since the last flush, in one
         ``log/<name>`` message (nothing if there was nothing)."""
         if not self.relay:
             return
-        items, self.relay = tuple(self.relay), []
+        items, self.relay, self.relay_bytes = tuple(self.relay), [], 0
         self.relays_sent += 1
         self.publish(self.keys.prefix + f"/log/{self.name}", Relay(step=step, sender=self.name, items=items))
 

@@ -167,14 +167,15 @@ class McapLog:
         self.maybe_flush()
         return True
 
-    def reject(self, key: str, payload: bytes, reason: str, detail: str) -> None:
-        """File bytes that are not a valid message of their key under ``/_rejected`` (at the current run time)."""
+    def reject(self, key: str, payload: bytes, reason: str, detail: str, size: int | None = None) -> None:
+        """File bytes that are not a valid message of their key under ``/_rejected`` (at the current run time);
+        ``size``: the sample's size when ``payload`` is only its head (a relayed reject)."""
         self.rejected[reason] += 1
         record = {
             "key": key,
             "reason": reason,
             "detail": detail[:300],
-            "size": len(payload),
+            "size": len(payload) if size is None else size,
             "head_b64": base64.b64encode(payload[:256]).decode(),
         }
         run_ns = max(self._last_tick, 0) * self.dt_ns

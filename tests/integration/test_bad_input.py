@@ -13,6 +13,8 @@ from hypothesis import strategies as st
 from mcap.reader import make_reader
 
 from commnav_swarm import messages as m
+from commnav_swarm.keys import RECORDER
+from commnav_swarm.protocol import keyspace
 from commnav_swarm.recording.mcap_log import info
 from tests.conftest import prepared
 from tests.integration.swarm import LiveSwarm, commnav, summary_of
@@ -24,6 +26,15 @@ KEYS = [
     "tx/9", "rx/7", "report/12", "nonsense/key",
 ]  # fmt: skip
 FAR = 10**9
+
+
+def audited(relative_key: str) -> bool:
+    """Does garbage on this key reach the recorder (directly, or relayed by a node that reads the key)?"""
+    spec = keyspace.spec_of(relative_key)
+    if spec is None:
+        return False
+    readers = {r.role for r in spec.readers}
+    return RECORDER in readers or spec.relayed_by in readers
 
 
 def valid_samples() -> list[m.Message]:
@@ -120,7 +131,9 @@ def test_garbage_on_every_key_changes_nothing(tmp_path_factory, scenario: str, i
     dt_s = prepared(scenario)[0].dt_s
     # One clock, garbage included: from tick 0 to the world's run_complete event at step K.
     assert info(swarm.record)["duration_s"] == pytest.approx(steps * dt_s)
-    assert recorded_rejects == len(items)  # the recorder filed every item as rejected
+    # The recorder filed every item on a key it reads, or that a relaying node reads and hands it (the proxy's
+    # outboxes, the world's reports); garbage on an inbox key or outside the scheme reaches only its reader, if any.
+    assert recorded_rejects == sum(1 for k, _ in items if audited(k))
     subscribed = [k for k, _ in items if not k.startswith(("estimate", "links", "nonsense/", "tx/9", "rx/7"))]
     assert sum(rejected.values()) >= len(subscribed)  # and the nodes that listen counted them
     # ... and the summary says so, per node and reason
