@@ -123,6 +123,28 @@ def test_recorder_drops_nothing(fig3_run) -> None:
         assert per_sender[sender] == report["published"], sender
 
 
+def test_32_robots_in_lockstep_reproduce_the_simulator_with_a_complete_recording(tmp_path: Path) -> None:
+    """At N = 32 (relayed outboxes, inboxes and reports; 36 processes), the same digest and summary as in process,
+    and the recording holds every message each node says it published, on its own channel."""
+    record = tmp_path / "n32.mcap"
+    args = ("--scenario", "fig3", "--robots", "32", "--steps", "30")
+    up = commnav("up", *args, "--record", str(record), "--json")
+    assert up.returncode == 0, up.stderr[-3000:]
+    sim = summary_of(commnav("sim", *args, "--json"))
+    assert {k: v for k, v in summary_of(up).items() if k != "mcap"} == sim
+    counts = topic_counts(record)
+    assert all(counts[f"/{family}/{j}"] == 30 for family in ("tx", "rx", "report") for j in range(32))
+    per_sender: Counter[str] = Counter()
+    with open(record, "rb") as f:
+        for schema, _channel, msg in make_reader(f).iter_messages():
+            if schema.name in TYPES_BY_SCHEMA:
+                per_sender[json.loads(msg.data)["sender"]] += 1
+    stopped = {e.sender: json.loads(e.detail) for e in events(record) if e.event == "stopped"}
+    assert set(stopped) >= {"world", "channel", "base", *map(str, range(32))}
+    assert {s: per_sender[s] for s in stopped} == {s: r["published"] for s, r in stopped.items()}
+    assert validate_every_message(record) == info(record)["messages"]
+
+
 def test_kill_9_robot_mid_run(tmp_path: Path) -> None:
     swarm = LiveSwarm(tmp_path, "--steps", "300", "--phase-timeout", "5")
     try:
