@@ -29,7 +29,7 @@ from mcap.reader import make_reader
 
 from commnav_swarm.bus.zenoh_bus import NODE_RUNTIME_ENV
 from commnav_swarm.messages import encode
-from commnav_swarm.recording.mcap_log import TYPES_BY_SCHEMA, WALLCLOCK_METADATA, steps_per_second
+from commnav_swarm.recording.mcap_log import RECORDER_METADATA, TYPES_BY_SCHEMA, WALLCLOCK_METADATA, steps_per_second
 from commnav_swarm.roles import channel, robot, world
 from commnav_swarm.runs import prepare
 from commnav_swarm.supervisor import free_tcp_port
@@ -180,7 +180,8 @@ def cpu_per_step(samples: list[tuple[float, dict[str, float]]], first_s: float, 
 
 def swarm_run(steps: int, tmp: Path, extra: tuple[str, ...] = (), env: dict | None = None) -> dict:
     """One `commnav up` run: steps/s from the router timestamps of the ticks, peak RSS and CPU per step of every
-    process (router + supervisor included), deliveries per step (what the nodes say they received), drop check."""
+    process (router + supervisor included), publications (relays included) and deliveries per step (what the nodes
+    and the recorder say they received; the supervisor's few events are not counted), drop check."""
     record = tmp / f"run{len(list(tmp.glob('*.mcap')))}.mcap"
     argv = [sys.executable, "-m", "commnav_cli.app", "up", "--steps", str(steps), "--record", str(record), "--json"]
     proc = subprocess.Popen(
@@ -206,10 +207,12 @@ def swarm_run(steps: int, tmp: Path, extra: tuple[str, ...] = (), env: dict | No
     out, err = proc.communicate()
     if proc.returncode != 0:
         raise RuntimeError(f"commnav up failed ({proc.returncode}): {err[-2000:]}")
-    per_sender, stopped, received = Counter(), {}, Counter()
+    per_sender, stopped, received, relays = Counter(), {}, Counter(), Counter()
     with open(record, "rb") as f:
         reader = make_reader(f)
-        wall = next(dict(m.metadata) for m in reader.iter_metadata() if m.name == WALLCLOCK_METADATA)
+        meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        wall = meta[WALLCLOCK_METADATA]
+        received["recorder"] = int(meta.get(RECORDER_METADATA, {}).get("received", 0))
         for schema, _channel, msg in reader.iter_messages(log_time_order=False):
             if schema.name not in TYPES_BY_SCHEMA:
                 continue
@@ -219,6 +222,7 @@ def swarm_run(steps: int, tmp: Path, extra: tuple[str, ...] = (), env: dict | No
                 detail = json.loads(data["detail"])
                 stopped[data["sender"]] = detail["published"]
                 received[data["sender"]] = detail.get("received", 0)
+                relays[data["sender"]] = detail.get("relays", 0)
     missing = {s: n - per_sender[s] for s, n in stopped.items() if per_sender[s] != n}
     first_s, last_s = int(wall["first_tick_ns"]) / 1e9, int(wall["last_tick_ns"]) / 1e9
     per_node = cpu_per_step(samples, first_s, last_s, int(wall["ticks"]) - 1)
@@ -229,7 +233,7 @@ def swarm_run(steps: int, tmp: Path, extra: tuple[str, ...] = (), env: dict | No
         "steps_per_s": steps_per_second(record),
         "peak_rss_mb": peak,
         "dropped_by_recorder": missing,
-        "publications_per_step": sum(stopped.values()) / steps,
+        "publications_per_step": (sum(stopped.values()) + sum(relays.values())) / steps,
         "deliveries_per_step": sum(received.values()) / steps,
         "cpu_per_step_s": dict(per_role),
         "summary": json.loads(out),

@@ -43,6 +43,7 @@ class NodeLoop:
         self.periods: dict[int, tuple[float, float]] = {}  # step → (tick wall time, period) under real time
         self.step = 0
         self.finished = False
+        self.seen_tick = False
         self.late: list[float] = []
 
     @property
@@ -60,9 +61,10 @@ class NodeLoop:
         if key == self.rt.keys.tick:
             if msg.step < self.step:
                 self.rt.reject("stale_step", key, f"tick {msg.step} during step {self.step}")
-            elif msg.step > self.step + TICK_WINDOW:
+            elif msg.step > self.step + TICK_WINDOW and self.seen_tick:  # a node (re)started mid-run joins at once
                 self.rt.reject("future_step", key, f"tick {msg.step} during step {self.step}")
             else:
+                self.seen_tick = True
                 self.ticks[msg.step] = msg
                 if msg.wall_time_s is not None and msg.period_s is not None:
                     self.periods[msg.step] = (msg.wall_time_s, msg.period_s)

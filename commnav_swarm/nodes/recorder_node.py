@@ -218,7 +218,7 @@ class RecorderNode:
                 return MISSING_EXIT
             return 0
         finally:
-            log.close()
+            log.close({"received": str(rt.received)})
             rt.log.info(
                 "wrote %s: %d messages, %d rejected", path, sum(log.counts.values()), sum(log.rejected.values())
             )

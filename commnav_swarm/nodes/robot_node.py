@@ -63,11 +63,16 @@ class RobotNode(InboxNode):
         rt.subscribe_inputs()
         rt.announce()
         state = robot.start(self.env, self.robot_id)
+        joined = False  # a robot (re)started during a run is in the roster only from the tick the world readmits it
         while self.next_step():
             tick = self.ticks.pop(self.step)
             if self.robot_id not in tick.robots:
-                rt.log.warning("dropped from the roster at step %d; leaving", tick.step)
-                return 3
+                if joined:
+                    rt.log.warning("dropped from the roster at step %d; leaving", tick.step)
+                    return 3
+                self.step += 1
+                continue
+            joined = True
             state = self.do_step(state, tick)
             self.step += 1
         return 0

@@ -163,6 +163,7 @@ class NodeRuntime:
         report = {
             "published": self.bus.published - self.relays_sent + 1,  # relays are envelopes, not messages
             "received": self.received,
+            "relays": self.relays_sent,
             "rejected": dict(self.rejects),
             **(detail or {}),
         }

@@ -6,9 +6,10 @@ Publishes: ``tick`` (opens each step), ``event/world`` (robot joined/lost, timin
 Serves: ``claim/*`` (a robot without ``--id`` asks for a free one).
 
 Lockstep: tick k is published once every live robot has reported step k − 1 (a robot whose token disappears, or
-that stays silent past the bounded wait, is dropped from the roster and the loss recorded). Real time: ticks follow
-the wall clock at ``rate_hz``; a report that misses its tick is late (its lateness is recorded) and the world keeps
-the robot where it last knew it (the robot adopts that position from the next tick).
+that stays silent past the bounded wait, is dropped from the roster and the loss recorded). A lost robot whose token
+comes back (restarted, with ``--id`` or claiming the id that became free) rejoins the roster at the next tick.
+Real time: ticks follow the wall clock at ``rate_hz``; a report that misses its tick is late (its lateness is
+recorded) and the world keeps the robot where it last knew it (the robot adopts that position from the next tick).
 """
 
 from __future__ import annotations
@@ -25,6 +26,9 @@ from commnav_swarm.nodes.common import NodeLoop, NodeOptions, main_of
 from commnav_swarm.nodes.runtime import Inbound, Liveness
 from commnav_swarm.roles import world
 
+ROBOT_REJOINED = "robot_rejoined"
+"""NodeEvent of the world: a lost robot is alive again (restarted) and back in the roster from this step."""
+
 
 class WorldNode(NodeLoop):
     role = "world"
@@ -39,19 +43,25 @@ class WorldNode(NodeLoop):
         self.state: world.WorldState | None = None
         self.period_s = 1.0 / opts.rate_hz if opts.rate_hz else self.scn.dt_s
         self.t0 = 0.0
+        self.last_positions: dict[int, tuple[float, float]] = {}  # where each lost robot was last known
+        self.rejoining: set[int] = set()  # lost robots whose token is back: into the roster at the next tick
 
     # --- robot ids ---------------------------------------------------------------------------------------------
 
     def answer_claim(self, key: str, _payload: bytes) -> bytes | None:
-        """Give the lowest robot id that is neither alive nor already claimed (same token → same id)."""
+        """Give the lowest robot id that is neither alive nor already claimed (same token → same id). Once the run
+        has started, only the id of a robot that was lost and has not come back is free: a restarted robot rejoins
+        under it (at the next tick, where the world last knew it)."""
         token = key.rsplit("/", 1)[-1]
         with self.lock:
             if token in self.claimed:
                 return json.dumps({"robot": self.claimed[token]}).encode()
             taken = set(self.claimed.values()) | {node_robot(n) for n in self.alive if node_robot(n) is not None}
+            if self.started:
+                taken |= set(range(len(self.scn.robots))) - set(self.last_positions)
             free = [j for j in range(len(self.scn.robots)) if j not in taken]
-            if not free or self.started:
-                return json.dumps({"error": "no free robot id (the swarm is full or already running)"}).encode()
+            if not free:
+                return json.dumps({"error": "no free robot id (the swarm is full)"}).encode()
             self.claimed[token] = free[0]
         self.rt.log.info("robot id %d claimed by %s", free[0], token)
         return json.dumps({"robot": free[0]}).encode()
@@ -62,8 +72,14 @@ class WorldNode(NodeLoop):
         with self.lock:
             (self.alive.add if item.alive else self.alive.discard)(item.node)
         robot = node_robot(item.node)
-        if not item.alive and robot is not None and self.state is not None and robot in self.state.positions_m:
+        if robot is None or self.state is None:
+            return
+        if not item.alive and robot in self.state.positions_m:
             self.lose(robot, "its liveliness token disappeared")
+        elif item.alive and robot in self.last_positions:
+            self.rejoining.add(robot)
+        elif not item.alive:
+            self.rejoining.discard(robot)
 
     def on_message(self, item: Inbound) -> None:
         msg = item.msg
@@ -84,6 +100,9 @@ class WorldNode(NodeLoop):
 
     def lose(self, robot: int, why: str) -> None:
         assert self.state is not None
+        self.last_positions[robot] = self.state.positions_m[robot]
+        with self.lock:  # its id may be claimed again
+            self.claimed = {t: j for t, j in self.claimed.items() if j != robot}
         self.state = world.without(self.state, robot)
         self.reports.pop(robot, None)
         self.rt.log.warning("robot %d lost at step %d: %s", robot, self.step, why)
@@ -114,6 +133,17 @@ class WorldNode(NodeLoop):
             self.rt.event("robot_missing", robot_node(j), "never joined", step=0)
         return present
 
+    def readmit(self) -> None:
+        """Put robots that were lost and are alive again back into the roster, where the world last knew them."""
+        assert self.state is not None
+        for robot in sorted(self.rejoining):
+            position = self.last_positions.pop(robot)
+            positions = {**self.state.positions_m, robot: position}
+            self.state = world.WorldState(self.state.step, self.state.target_m, dict(sorted(positions.items())))
+            self.rt.log.info("robot %d rejoins at step %d", robot, self.step)
+            self.rt.event(ROBOT_REJOINED, robot_node(robot), f"back at {position}", step=self.step)
+        self.rejoining.clear()
+
     def tick_deadline(self, step: int) -> float:
         return self.t0 + (step + 1) * self.period_s
 
@@ -131,6 +161,7 @@ class WorldNode(NodeLoop):
         for k in range(self.scn.steps):
             self.step = k
             self.reports = {}
+            self.readmit()
             tick = world.tick(self.state, self.env)
             if self.opts.realtime:
                 tick = msgspec.structs.replace(tick, wall_time_s=self.t0 + k * self.period_s, period_s=self.period_s)

@@ -67,6 +67,7 @@ FLUSH_EVERY_S = 0.5
 REJECTED_TOPIC = "/_rejected"
 METADATA_NAME = "commnav"
 WALLCLOCK_METADATA = "commnav.wallclock"
+RECORDER_METADATA = "commnav.recorder"
 STEP_WINDOW = 8
 """Messages more than this many steps behind the latest tick are not recorded as valid (a replay, or garbage)."""
 SCHEMA_PREFIX = "commnav."
@@ -213,10 +214,14 @@ class McapLog:
             self._writer.flush()
             self._last_flush = time.monotonic()
 
-    def close(self) -> None:
-        """Emit the last scenes, write the summary and index, close the file (idempotent)."""
+    def close(self, recorder: dict[str, str] | None = None) -> None:
+        """Emit the last scenes, write the summary and index, close the file (idempotent). ``recorder``: figures of
+        the recording process itself, kept as metadata ``commnav.recorder`` (what it received, for throughput
+        accounting)."""
         if self.closed:
             return
+        if recorder:
+            self._writer.add_metadata(RECORDER_METADATA, recorder)
         for view in self._steps.flush():
             self._write_view(view)
         if self._tick_wall_ns:

@@ -6,6 +6,7 @@ import json
 import os
 import re
 import signal
+import subprocess
 import time
 from collections import Counter
 from pathlib import Path
@@ -164,6 +165,31 @@ def test_kill_9_robot_mid_run(tmp_path: Path) -> None:
     whole, alive_only = summary["connected_fraction"][2], summary["connected_fraction_alive"][2]
     assert whole <= (lost[0].step + 1) / 300 < 1.0  # its last report may be of the step its loss was noticed
     assert whole == pytest.approx(alive_only * lost[0].step / 300, abs=2 / 300)
+
+
+def test_a_killed_robot_restarted_without_id_claims_its_id_and_rejoins(tmp_path: Path) -> None:
+    """SIGKILL robot 2, start a robot with the same options but no ``--id``: it claims the id that became free, the
+    world readmits it where it last knew it, and the run completes with the loss and the return recorded."""
+    swarm = LiveSwarm(tmp_path, "--steps", "300", "--phase-timeout", "5")
+    try:
+        swarm.wait_for_step(40)
+        victim = swarm.children()["2"]
+        argv = [a.decode() for a in Path(f"/proc/{victim}/cmdline").read_bytes().split(b"\0") if a]
+        at = argv.index("--id")
+        os.kill(victim, signal.SIGKILL)
+        with open(tmp_path / "restarted.log", "wb") as log:
+            restarted = subprocess.Popen([*argv[:at], *argv[at + 2 :]], stdout=log, stderr=subprocess.STDOUT)
+        code, summary, stderr = swarm.finish()
+        assert restarted.wait(timeout=60) == 0
+    finally:
+        swarm.close()
+    assert code == 3, stderr[-2000:]  # the supervisor still reports the child it lost
+    assert summary is not None and summary["steps"] == 300 and summary["lost_robots"] == [2]
+    world = [e for e in events(swarm.record) if e.sender == "world" and e.node == "2"]
+    assert [e.event for e in world] == ["robot_lost", "robot_rejoined"]
+    assert 40 <= world[0].step < world[1].step < 300
+    assert summary["final"]["positions_m"][2] != [None, None]  # it moved again until the end
+    assert "robot id 2 claimed" in (swarm.record.with_suffix(".logs") / "world.log").read_text()
 
 
 def test_sigint_stops_every_child_and_leaves_a_complete_file(tmp_path: Path) -> None:
