@@ -14,15 +14,23 @@ footer are written by :meth:`McapLog.close`.
 
 from __future__ import annotations
 
+import base64
+import contextlib
+import heapq
+import itertools
 import json
-import queue
 import time
+from collections import deque
 from pathlib import Path
 
+import msgspec
+
 from commnav_swarm.keys import RECORDER, WORLD
-from commnav_swarm.messages import RUN_COMPLETE, STOPPED, NodeEvent, RejectedMessage, decode
-from commnav_swarm.nodes.common import NodeOptions
-from commnav_swarm.nodes.runtime import NodeRuntime
+from commnav_swarm.messages import RUN_COMPLETE, STOPPED, NodeEvent, RejectedMessage, Relay, decode
+from commnav_swarm.nodes.common import TICK, NodeOptions
+from commnav_swarm.nodes.runtime import Inbound, Liveness, NodeRuntime, RawSample, Stopped
+from commnav_swarm.protocol import keyspace
+from commnav_swarm.protocol.names import role_of
 from commnav_swarm.recording.mcap_log import McapLog
 
 GRACE_S = 10.0
@@ -30,6 +38,10 @@ GRACE_S = 10.0
 LEFT_GRACE_S = 1.0
 """How long the ``stopped`` event of a node whose token is gone may trail the token's withdrawal."""
 MISSING_EXIT = 4
+PROGRESS = "progress"
+"""The event the recorder publishes about the run's progress (the supervisor's display samples it instead of
+receiving every tick and estimate)."""
+PROGRESS_EVERY_S = 0.25
 
 
 class RecorderNode:
@@ -39,18 +51,18 @@ class RecorderNode:
         self.opts = opts
         self.scn, self.env = opts.prepare()
         self.rt = NodeRuntime("recorder", RECORDER, opts.keys, opts.zenoh, len(self.scn.robots))
-        self.samples: queue.SimpleQueue[tuple[str, bytes, int | None] | tuple[str, bool]] = queue.SimpleQueue()
         self.seen_alive: set[str] = set()
         self.alive: set[str] = set()
         self.gone_at: dict[str, float] = {}  # node → when its token was withdrawn
         self.published: dict[str, int] = {}  # node → messages it reported publishing in its ``stopped`` event
         self.complete_at: float | None = None
-
-    def on_sample(self, key: str, payload: bytes, publish_ns: int | None) -> None:
-        self.samples.put((key, payload, publish_ns))
-
-    def on_liveliness(self, key: str, alive: bool) -> None:
-        self.samples.put((key.rsplit("/", 1)[-1], alive))
+        self.relay_prefix = self.rt.keys.prefix + "/log/"
+        self.event_prefix = self.rt.keys.prefix + "/event/"
+        self.ticks: deque[RawSample] = deque()
+        self.held: list[tuple[int, int, RawSample]] = []  # (step, arrival, sample) waiting for their tick
+        self.arrival = itertools.count()
+        self.progress_at = 0.0
+        self.progress_step = -1
 
     def on_token(self, node: str, alive: bool) -> None:
         """A node's liveliness token appeared or was withdrawn."""
@@ -62,9 +74,38 @@ class RecorderNode:
             self.gone_at[node] = time.monotonic()
 
     def record(self, log: McapLog, key: str, payload: bytes, publish_ns: int | None = None) -> None:
-        """Write one sample; valid lifecycle events also move the recording towards its end."""
-        if log.write(key, payload, publish_ns):  # only valid messages can end the recording
+        """Write one sample; valid lifecycle events also move the recording towards its end. A relay
+        (``log/<node>``) is unpacked: each sample it carries is written as if it had arrived on its own key."""
+        if key.startswith(self.relay_prefix):
+            self.unpack(log, key, payload)
+        elif log.write(key, payload, publish_ns):  # only valid messages can end the recording
             self.note(key, payload)
+
+    def unpack(self, log: McapLog, key: str, payload: bytes) -> None:
+        """The samples of a relay, each on its own channel (checked like any other sample); a relay that does not
+        decode, or a sample of a family its sender does not relay, is filed as rejected."""
+        prefix = self.rt.keys.prefix
+        try:
+            relay = self.rt.keys.accept(key, payload, len(self.scn.robots))
+        except RejectedMessage as exc:
+            log.reject(key, payload, exc.reason, exc.detail)
+            return
+        assert isinstance(relay, Relay)
+        allowed = keyspace.relayed_by(role_of(relay.sender))
+        for item in relay.items:
+            key = f"{prefix}/{item.key}"
+            if item.key.split("/", 1)[0] not in allowed:
+                log.reject(key, bytes(item.json), "not_relayed", f"{relay.sender} does not relay this key")
+                continue
+            if item.rejected is not None:
+                try:
+                    head = base64.b64decode(item.head_b64, validate=True)
+                except ValueError:
+                    head = b""
+                log.reject(key, head, item.rejected, f"rejected by {relay.sender}", size=item.size)
+                continue
+            data = bytes(item.json)
+            self.record(log, f"{prefix}/{item.key}", data)
 
     def note(self, key: str, payload: bytes) -> None:
         """Track lifecycle events (run_complete, stopped) from what is being recorded."""
@@ -102,29 +143,72 @@ class RecorderNode:
             return False
         return not self.waiting_for(log) or time.monotonic() - self.complete_at > GRACE_S
 
+    def handle(self, log: McapLog, item: RawSample | Inbound | Liveness) -> None:
+        if isinstance(item, Liveness):
+            self.on_token(item.node, item.alive)
+        elif isinstance(item, RawSample):
+            self.order(log, item)
+            self.report_progress(log)
+
+    def order(self, log: McapLog, item: RawSample | None) -> None:
+        """Write samples in step order across the recorder's inlets: ticks in their order, and every other sample
+        once the tick of its step (or the one before) is written — separate inlets do not keep the order in which
+        the router forwarded samples of different keys, and a recorder that fell behind drains one inlet at a time.
+        Events and samples whose step cannot be read are written at once; ``item`` None writes everything held
+        (the end of the recording)."""
+        if item is not None and item.key == self.rt.keys.tick:
+            self.ticks.append(item)
+        elif item is not None:
+            step = None if item.key.startswith(self.event_prefix) else _step_of(item.payload)
+            if step is None:
+                self.record(log, item.key, item.payload, item.publish_ns)
+            else:
+                heapq.heappush(self.held, (step, next(self.arrival), item))
+        while True:
+            while self.held and (self.held[0][0] <= log.last_tick + 1 or (item is None and not self.ticks)):
+                held = heapq.heappop(self.held)[2]
+                self.record(log, held.key, held.payload, held.publish_ns)
+            if not self.ticks:
+                return
+            tick = self.ticks.popleft()
+            self.record(log, tick.key, tick.payload, tick.publish_ns)
+
+    def report_progress(self, log: McapLog) -> None:
+        """At most every PROGRESS_EVERY_S, publish the latest finished step's figures (``/metrics``) as an event."""
+        now = time.monotonic()
+        figures = log.last_metrics
+        if figures is None or figures["step"] == self.progress_step or now - self.progress_at < PROGRESS_EVERY_S:
+            return
+        self.progress_at, self.progress_step = now, figures["step"]
+        self.rt.event(PROGRESS, RECORDER, json.dumps(figures, sort_keys=True), step=int(figures["step"]))
+
     def run(self) -> int:
         rt = self.rt
-        bus = rt.open()
+        rt.open()
         path = Path(self.opts.record)
         path.parent.mkdir(parents=True, exist_ok=True)
         log = McapLog(path, rt.keys, self.env, self.opts.clock)
-        bus.subscribe(rt.keys.everything, self.on_sample)
-        bus.watch_liveliness(rt.keys.alive_all, self.on_liveliness)
+        for pattern in keyspace.subscriptions(RECORDER, RECORDER):
+            rt.subscribe(pattern, raw=True)
+        rt.watch_liveliness()
         rt.announce()
         rt.log.info("recording to %s", path)
         try:
-            while not rt.stop.is_set() and not self.finished(log):
-                rt.heartbeat.beat()
-                try:
-                    item = self.samples.get(timeout=0.2)
-                except queue.Empty:
+            with contextlib.suppress(Stopped):
+                while not self.finished(log):
+                    # Everything that arrived on other keys before the next tick goes first: the router forwards in
+                    # order, but each key has its own inlet here.
+                    for item in rt.take_others(TICK):
+                        self.handle(log, item)
+                    tick = rt.take_from(TICK)
+                    if tick is not None:
+                        self.handle(log, tick)
+                        continue
+                    rt.block_on(TICK, 0.2)
                     log.maybe_flush()
-                    continue
-                if len(item) == 2:
-                    self.on_token(*item)
-                else:
-                    self.record(log, *item)
-            self.drain(log)
+            for item in rt.ready():  # a stop request must not lose what already arrived
+                self.handle(log, item)
+            self.order(log, None)
             missing = self.missing(log) if not rt.stop.is_set() else {}
             if missing:
                 rt.log.warning(
@@ -134,21 +218,26 @@ class RecorderNode:
                 return MISSING_EXIT
             return 0
         finally:
-            log.close()
+            log.close({"received": str(rt.received)})
             rt.log.info(
                 "wrote %s: %d messages, %d rejected", path, sum(log.counts.values()), sum(log.rejected.values())
             )
             rt.close({"written": dict(log.counts), "rejected_recorded": dict(log.rejected)})
 
-    def drain(self, log: McapLog) -> None:
-        """Write what is still queued (a stop request must not lose what already arrived)."""
-        while True:
-            try:
-                item = self.samples.get_nowait()
-            except queue.Empty:
-                return
-            if len(item) == 3:
-                self.record(log, *item)
+
+class _Stepped(msgspec.Struct):
+    step: int
+
+
+_step_decoder = msgspec.json.Decoder(_Stepped)
+
+
+def _step_of(payload: bytes) -> int | None:
+    """The ``step`` of a JSON message (None if the bytes are not a JSON object with an integer step)."""
+    try:
+        return _step_decoder.decode(payload).step
+    except (msgspec.DecodeError, msgspec.ValidationError):
+        return None
 
 
 def main(opts: NodeOptions) -> int:

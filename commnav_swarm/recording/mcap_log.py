@@ -67,6 +67,7 @@ FLUSH_EVERY_S = 0.5
 REJECTED_TOPIC = "/_rejected"
 METADATA_NAME = "commnav"
 WALLCLOCK_METADATA = "commnav.wallclock"
+RECORDER_METADATA = "commnav.recorder"
 STEP_WINDOW = 8
 """Messages more than this many steps behind the latest tick are not recorded as valid (a replay, or garbage)."""
 SCHEMA_PREFIX = "commnav."
@@ -119,6 +120,7 @@ class McapLog:
         self._steps = StepAssembler(env)
         self._write(self._scene, 0, 0, json.dumps(foxglove_scene.static_scene(env, 0)).encode())
         self._last_tick = -1
+        self.last_metrics: dict[str, Any] | None = None  # the figures of the latest finished step
         self._tick_wall_ns: list[int] = []
         self._writer.flush()
         self._last_flush = time.monotonic()
@@ -152,17 +154,7 @@ class McapLog:
             if problem is not None:
                 raise RejectedMessage(*problem)
         except RejectedMessage as exc:
-            self.rejected[exc.reason] += 1
-            record = {
-                "key": key,
-                "reason": exc.reason,
-                "detail": exc.detail[:300],
-                "size": len(payload),
-                "head_b64": base64.b64encode(payload[:256]).decode(),
-            }
-            run_ns = max(self._last_tick, 0) * self.dt_ns
-            self._write(self._rejected, run_ns, run_ns, json.dumps(record).encode())
-            self.counts[REJECTED_TOPIC] += 1
+            self.reject(key, payload, exc.reason, exc.detail)
             return False
         channel = self._channels.get(topic)
         if channel is None:
@@ -175,6 +167,26 @@ class McapLog:
             self._write_view(view)
         self.maybe_flush()
         return True
+
+    def reject(self, key: str, payload: bytes, reason: str, detail: str, size: int | None = None) -> None:
+        """File bytes that are not a valid message of their key under ``/_rejected`` (at the current run time);
+        ``size``: the sample's size when ``payload`` is only its head (a relayed reject)."""
+        self.rejected[reason] += 1
+        record = {
+            "key": key,
+            "reason": reason,
+            "detail": detail[:300],
+            "size": len(payload) if size is None else size,
+            "head_b64": base64.b64encode(payload[:256]).decode(),
+        }
+        run_ns = max(self._last_tick, 0) * self.dt_ns
+        self._write(self._rejected, run_ns, run_ns, json.dumps(record).encode())
+        self.counts[REJECTED_TOPIC] += 1
+
+    @property
+    def last_tick(self) -> int:
+        """The step of the latest tick written (−1 before the first)."""
+        return self._last_tick
 
     def _step_error(self, msg: Any) -> tuple[str, str] | None:
         """A message far from the run's current step (ticks must come in order); events are exempt."""
@@ -195,16 +207,21 @@ class McapLog:
         self.counts[SCENE_TOPIC] += 1
         self._write(self._metrics, view.log_ns, view.log_ns, json.dumps(view.metrics).encode())
         self.counts[METRICS_TOPIC] += 1
+        self.last_metrics = view.metrics
 
     def maybe_flush(self) -> None:
         if time.monotonic() - self._last_flush >= FLUSH_EVERY_S:
             self._writer.flush()
             self._last_flush = time.monotonic()
 
-    def close(self) -> None:
-        """Emit the last scenes, write the summary and index, close the file (idempotent)."""
+    def close(self, recorder: dict[str, str] | None = None) -> None:
+        """Emit the last scenes, write the summary and index, close the file (idempotent). ``recorder``: figures of
+        the recording process itself, kept as metadata ``commnav.recorder`` (what it received, for throughput
+        accounting)."""
         if self.closed:
             return
+        if recorder:
+            self._writer.add_metadata(RECORDER_METADATA, recorder)
         for view in self._steps.flush():
             self._write_view(view)
         if self._tick_wall_ns:
