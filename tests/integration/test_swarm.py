@@ -291,6 +291,7 @@ def test_realtime_clock_records_lateness(tmp_path: Path) -> None:
     late = [x for t in timing for x in t["late_reports_s"]]
     assert missed and late and min(late) > 0  # the frozen robot's reports came after their tick's deadline
     assert sum(t["reports_on_time"] for t in timing) > 0.9 * 4 * 100
+    assert 0 < summary["late_fraction"] < 0.2  # the frozen robot's late envelopes, among all of the run's
 
 
 def test_a_frozen_robot_is_dropped_and_only_it(tmp_path: Path) -> None:
