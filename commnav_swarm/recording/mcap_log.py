@@ -34,7 +34,7 @@ from typing import Any, BinaryIO
 from mcap.reader import make_reader
 from mcap.records import Attachment, Channel, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType, IndexType, Writer
 
 from commnav_swarm import __version__
 from commnav_swarm import scenario as scenario_mod
@@ -95,7 +95,11 @@ class McapLog:
         self.env = env
         self.dt_ns = round(env.scenario.dt_s * 1e9)
         self._file: BinaryIO = open(self.path, "wb")  # noqa: SIM115 - closed in close()
-        self._writer = Writer(self._file, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
+        # Chunk indexes only: a message index per chunk and channel is kept in memory until the file is finished,
+        # which grew the recorder by ~0.1 MB per 1000 steps (chunks end every FLUSH_EVERY_S); readers scan chunks.
+        self._writer = Writer(
+            self._file, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD, index_types=IndexType.CHUNK
+        )
         self._writer.start(profile="", library=f"commnav-swarm {__version__}")
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
@@ -121,7 +125,7 @@ class McapLog:
         self._write(self._scene, 0, 0, json.dumps(foxglove_scene.static_scene(env, 0)).encode())
         self._last_tick = -1
         self.last_metrics: dict[str, Any] | None = None  # the figures of the latest finished step
-        self._tick_wall_ns: list[int] = []
+        self._tick_wall_ns: tuple[int, int, int] | None = None  # (ticks, first, last): constant memory
         self._writer.flush()
         self._last_flush = time.monotonic()
         self.closed = False
@@ -161,7 +165,9 @@ class McapLog:
             channel = self._channel(topic, SCHEMA_PREFIX + type(msg).__name__, json_schema(type(msg)))
         self._write(channel, msg.step * self.dt_ns, msg.step * self.dt_ns, bytes(payload))
         if isinstance(msg, Tick):
-            self._tick_wall_ns.append(publish_ns or time.time_ns())
+            wall_ns = publish_ns or time.time_ns()
+            n, first, last = self._tick_wall_ns or (0, wall_ns, wall_ns)
+            self._tick_wall_ns = (n + 1, min(first, wall_ns), max(last, wall_ns))
         self.counts[topic] += 1
         for view in self._steps.add(msg):
             self._write_view(view)
@@ -224,9 +230,9 @@ class McapLog:
             self._writer.add_metadata(RECORDER_METADATA, recorder)
         for view in self._steps.flush():
             self._write_view(view)
-        if self._tick_wall_ns:
-            first, last = min(self._tick_wall_ns), max(self._tick_wall_ns)
-            meta = {"ticks": str(len(self._tick_wall_ns)), "first_tick_ns": str(first), "last_tick_ns": str(last)}
+        if self._tick_wall_ns is not None:
+            ticks, first, last = self._tick_wall_ns
+            meta = {"ticks": str(ticks), "first_tick_ns": str(first), "last_tick_ns": str(last)}
             self._writer.add_metadata(WALLCLOCK_METADATA, meta)
         self._writer.finish()
         self._file.close()
