@@ -165,14 +165,14 @@ class Inlet:
 
 
 class Waker:
-    """A thread that rings a node's inlets (session-local wake-up samples) at requested times and every
-    ``idle_s``, so that a main thread blocked on one inlet notices deadlines, stop requests and inputs that arrived
-    elsewhere (liveliness, queries)."""
+    """A thread that rings the inlet a node's main thread is blocked on (a session-local wake-up sample) at
+    requested times, when asked (:meth:`now`: a signal, a liveliness change) and at least every ``idle_s``; a
+    main thread that is not blocked is not rung. An idle node costs a wake-up per ``idle_s`` and nothing else."""
 
-    def __init__(self, bus: ZenohBus, idle_s: float = 0.2) -> None:
+    def __init__(self, bus: ZenohBus, idle_s: float = 1.0) -> None:
         self.bus = bus
         self.idle_s = idle_s
-        self.inlets: list[Inlet] = []
+        self.blocked: Inlet | None = None  # set by the owner around Inlet.wait
         self._due: float | None = None
         self._cond = threading.Condition()
         self._closed = False
@@ -189,6 +189,14 @@ class Waker:
     def now(self) -> None:
         self.at(0.0)
 
+    def wait(self, inlet: Inlet) -> tuple[str, bytes, int | None] | None:
+        """Block on ``inlet`` until a sample arrives or this waker rings (None)."""
+        self.blocked = inlet
+        try:
+            return inlet.wait()
+        finally:
+            self.blocked = None
+
     def _run(self) -> None:
         last = time.monotonic()
         while True:
@@ -204,8 +212,9 @@ class Waker:
                 last = time.monotonic()
                 if self._due is not None and last >= self._due:
                     self._due = None
-            for inlet in list(self.inlets):
-                self.bus.wake(inlet)
+            blocked = self.blocked
+            if blocked is not None:
+                self.bus.wake(blocked)
 
     def close(self) -> None:
         with self._cond:

@@ -5,7 +5,12 @@ envelope is checked (:meth:`Keys.envelope_error`: the sender the key names, robo
 malformed bytes, a valid message of the wrong type, an oversize payload, an unknown robot, a forged sender — is
 rejected, counted by reason and logged once per reason, and never reaches the node's logic. Nodes add the step
 check (a step from the past or future) through :meth:`commnav_swarm.nodes.common.NodeLoop.step_ok`.
-Callbacks run on Zenoh threads; they only put items on a thread-safe queue that the node's main thread drains.
+Inputs arrive in :class:`~commnav_swarm.bus.zenoh_bus.Inlet` FIFO channels that the main thread drains, decoding
+there; while nothing is waiting it blocks on the inlet it expects next, and a
+:class:`~commnav_swarm.bus.zenoh_bus.Waker` rings that inlet at deadlines, on signals and every second. Liveliness
+changes still come on a Zenoh callback thread; they only put an item on a queue and ring the waker. A node that
+relays (:func:`~commnav_swarm.protocol.keyspace.relayed_by`) keeps the samples of the relayed families it received
+or published and hands them to the recorder in one ``log/<name>`` message per step (:meth:`NodeRuntime.flush_relay`).
 """
 
 from __future__ import annotations
@@ -111,11 +116,14 @@ class NodeRuntime:
     # --- lifecycle ---------------------------------------------------------------------------------------------
 
     def install_signal_handlers(self) -> None:
-        """SIGINT and SIGTERM ask the node to stop; waits notice within 0.2 s and the session is closed."""
+        """SIGINT and SIGTERM ask the node to stop; a wait notices at once (the handler rings the waker; Zenoh's
+        blocking receive runs Python's signal handlers every 0.1 s) and the session is closed."""
 
         def handle(signum: int, _frame: object) -> None:
             self.log.info("received %s, stopping", signal.Signals(signum).name)
             self.stop.set()
+            if self.waker is not None:  # a main thread blocked on an inlet wakes now
+                self.waker.now()
 
         signal.signal(signal.SIGINT, handle)
         signal.signal(signal.SIGTERM, handle)
@@ -189,7 +197,6 @@ class NodeRuntime:
         assert self.bus is not None and self.waker is not None
         inlet = self.bus.inlet(f"{self.keys.prefix}/{pattern}")
         self.inlets[pattern] = inlet
-        self.waker.inlets.append(inlet)
         if raw:
             self.raw.add(pattern)
 
@@ -281,11 +288,10 @@ class NodeRuntime:
         if self.stop.is_set():
             raise Stopped
         assert self.waker is not None
-        if timeout_s < self.waker.idle_s:
-            self.waker.at(time.monotonic() + timeout_s)
+        self.waker.at(time.monotonic() + timeout_s)
         inlet = self.inlets[pattern]
         if self._held is None:
-            sample = inlet.wait()
+            sample = self.waker.wait(inlet)
             if sample is not None:
                 self._held = (inlet, sample)
 
@@ -314,12 +320,11 @@ class NodeRuntime:
                     continue
                 return None
             assert self.waker is not None
-            if remaining < self.waker.idle_s:
-                self.waker.at(deadline)
+            self.waker.at(deadline)
             inlet = self.inlets.get(expect) if expect is not None else None
             if inlet is None:
                 inlet = next(iter(self.inlets.values()))
-            sample = inlet.wait()
+            sample = self.waker.wait(inlet)
             if sample is not None:
                 self._held = (inlet, sample)
 

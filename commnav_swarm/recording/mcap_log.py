@@ -95,10 +95,13 @@ class McapLog:
         self.env = env
         self.dt_ns = round(env.scenario.dt_s * 1e9)
         self._file: BinaryIO = open(self.path, "wb")  # noqa: SIM115 - closed in close()
-        # Chunk indexes only: a message index per chunk and channel is kept in memory until the file is finished,
+        # No message indexes: a message index per chunk and channel is kept in memory until the file is finished,
         # which grew the recorder by ~0.1 MB per 1000 steps (chunks end every FLUSH_EVERY_S); readers scan chunks.
         self._writer = Writer(
-            self._file, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD, index_types=IndexType.CHUNK
+            self._file,
+            chunk_size=CHUNK_BYTES,
+            compression=CompressionType.ZSTD,
+            index_types=IndexType.ALL & ~IndexType.MESSAGE,
         )
         self._writer.start(profile="", library=f"commnav-swarm {__version__}")
         self._schemas: dict[str, int] = {}
