@@ -319,7 +319,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
         runs = {}
-        for n in (int(x) for x in args.robots.split(",")):
+        for n in (int(x) for x in args.robots.split(",") if x):
             runs[n] = scale_run(f"fig3 lockstep, N = {n:>3}", n, args.steps, tmp, "--scenario", "fig3")
         if args.runtime_ab:
             default_env = {**os.environ, NODE_RUNTIME_ENV: ""}

@@ -17,7 +17,7 @@ import time
 
 from commnav_swarm.keys import BASE, CHANNEL, robot_node
 from commnav_swarm.messages import Outbox, Tick
-from commnav_swarm.nodes.common import NodeLoop, NodeOptions, main_of
+from commnav_swarm.nodes.common import SETTLE_S, NodeLoop, NodeOptions, main_of
 from commnav_swarm.nodes.runtime import Inbound, Liveness
 from commnav_swarm.roles import channel
 
@@ -30,6 +30,7 @@ class ChannelNode(NodeLoop):
         self.gone: set[str] = set()  # nodes whose liveliness token was withdrawn (and has not come back)
         self.outboxes: dict[tuple[int, str], Outbox] = {}  # (step, sender)
         self.routed: set[tuple[int, str]] = set()  # (step, phase) already routed
+        self.roster: set[str] = set()  # the senders of the latest step (waited for after the run)
 
     def on_liveness(self, item: Liveness) -> None:
         (self.gone.discard if item.alive else self.gone.add)(item.node)
@@ -103,7 +104,10 @@ class ChannelNode(NodeLoop):
                 self.rt.flush_relay(k)  # the step's outboxes and inboxes, for the recorder
             self.ticks.pop(self.step, None)
             self.routed = {r for r in self.routed if r[0] >= self.step}
+            self.roster = {robot_node(j) for j in tick.robots} | {BASE}
             self.step += 1
+        # Outboxes still on the way (late ones under the real-time clock) are relayed to the recorder on close.
+        self.pump_until(lambda: self.roster <= self.gone, time.monotonic() + SETTLE_S)
         return 0
 
     def run_realtime_step(self, tick: Tick) -> None:

@@ -20,6 +20,9 @@ ACT_SHARE = 0.8
 # Lockstep: how many phase timeouts each role waits, in the order the phases run, so that a node downstream of a
 # silent one gives up after the node upstream of it did, and only the silent node is dropped.
 WAIT_FACTOR = {"channel": 1.0, "base": 2.0, "robot": 3.0, "world": 4.0}
+SETTLE_S = 3.0
+"""After the run, a node that relays to the recorder keeps receiving until the nodes it relays for have left (at
+most this long), so that their last samples — late ones under the real-time clock — still reach the recording."""
 TICK = "tick"
 """The relative key of the world's ticks (the inlet a node blocks on between steps)."""
 TICK_WINDOW = 8

@@ -22,7 +22,7 @@ import msgspec
 
 from commnav_swarm.keys import BASE, CHANNEL, WORLD, node_robot, robot_node
 from commnav_swarm.messages import ROBOT_LOST, RUN_COMPLETE, RobotReport
-from commnav_swarm.nodes.common import NodeLoop, NodeOptions, main_of
+from commnav_swarm.nodes.common import SETTLE_S, NodeLoop, NodeOptions, main_of
 from commnav_swarm.nodes.runtime import Inbound, Liveness
 from commnav_swarm.roles import world
 
@@ -39,6 +39,7 @@ class WorldNode(NodeLoop):
         self.claimed: dict[str, int] = {}  # claim token → robot id
         self.lock = threading.Lock()  # claims are answered on a Zenoh thread
         self.started = False
+        self.done = False  # the run is complete (robots leaving now are not lost)
         self.reports: dict[int, RobotReport] = {}
         self.state: world.WorldState | None = None
         self.period_s = 1.0 / opts.rate_hz if opts.rate_hz else self.scn.dt_s
@@ -73,6 +74,8 @@ class WorldNode(NodeLoop):
             (self.alive.add if item.alive else self.alive.discard)(item.node)
         robot = node_robot(item.node)
         if robot is None or self.state is None:
+            return
+        if self.done:  # robots leave once the run is complete: no loss
             return
         if not item.alive and robot in self.state.positions_m:
             self.lose(robot, "its liveliness token disappeared")
@@ -169,8 +172,16 @@ class WorldNode(NodeLoop):
             rt.publish(rt.keys.tick, tick)
             self.close_step(k)
         rt.flush_relay(self.scn.steps - 1)
+        self.done = True
         rt.event(RUN_COMPLETE, WORLD, json.dumps({"steps": self.scn.steps}), step=self.scn.steps)
         rt.log.info("run complete")
+
+        def robots_left() -> bool:
+            with self.lock:
+                return not any(node_robot(n) is not None for n in self.alive)
+
+        # Reports still on the way (late ones under the real-time clock) are relayed to the recorder on close.
+        self.pump_until(robots_left, time.monotonic() + SETTLE_S)
         return 0
 
     def close_step(self, k: int) -> None:
