@@ -10,6 +10,8 @@ Callbacks run on Zenoh threads; they only put items on a thread-safe queue that 
 
 from __future__ import annotations
 
+import base64
+import contextlib
 import json
 import logging
 import queue
@@ -20,12 +22,13 @@ import time
 from collections import Counter
 from dataclasses import dataclass
 
+import msgspec
 import zenoh
 
-from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions
+from commnav_swarm.bus.zenoh_bus import Inlet, Waker, ZenohBus, ZenohOptions
 from commnav_swarm.health import Heartbeat
 from commnav_swarm.keys import Keys
-from commnav_swarm.messages import STOPPED, Message, NodeEvent, RejectedMessage
+from commnav_swarm.messages import STOPPED, Message, NodeEvent, RejectedMessage, Relay, Relayed, encode
 from commnav_swarm.protocol import keyspace
 from commnav_swarm.protocol.names import role_of
 
@@ -41,11 +44,26 @@ class Inbound:
 
 
 @dataclass(frozen=True, slots=True)
+class RawSample:
+    """Bytes as they arrived on a raw inlet (the recorder decides their validity itself)."""
+
+    key: str
+    payload: bytes
+    publish_ns: int | None
+
+
+@dataclass(frozen=True, slots=True)
 class Liveness:
     """A liveliness token appeared (alive) or disappeared."""
 
     node: str
     alive: bool
+
+
+RELAY_BYTES = 256 * 1024
+"""A relay is sent early once it holds this many bytes (a step of a large swarm, or a burst of garbage)."""
+REJECTED_HEAD_BYTES = 256
+"""How much of a rejected sample is relayed (as the recorder keeps of its own rejects)."""
 
 
 class Stopped(Exception):
@@ -74,7 +92,16 @@ class NodeRuntime:
         self.keys = keys
         self.opts = opts
         self.log = setup_logging(role, name)
-        self.inbox: queue.SimpleQueue[Inbound | Liveness] = queue.SimpleQueue()
+        self.side: queue.SimpleQueue[Liveness] = queue.SimpleQueue()  # from Zenoh callback threads
+        self.inlets: dict[str, Inlet] = {}  # relative pattern → inlet, in subscription order
+        self.raw: set[str] = set()  # patterns whose samples are returned undecoded
+        self._held: tuple[Inlet, tuple[str, bytes, int | None]] | None = None
+        self.waker: Waker | None = None
+        self.relaying = frozenset(keyspace.relayed_by(role))  # key families this node relays to the recorder
+        self.relay: list[Relayed] = []  # samples of those families since the last flush_relay
+        self.relays_sent = 0
+        self.relay_bytes = 0
+        self.last_step = 0  # the step of the latest message this node published (stamps its last relay)
         self.stop = threading.Event()
         self.rejects: Counter[str] = Counter()
         self._reject_lock = threading.Lock()
@@ -112,6 +139,7 @@ class NodeRuntime:
             if self.stop.is_set():
                 raise Stopped from None
             raise
+        self.waker = Waker(self.bus)
         self.heartbeat.beat()
         return self.bus
 
@@ -131,10 +159,19 @@ class NodeRuntime:
         """Publish a final ``stopped`` event (published count and rejects) and close the session."""
         if self.bus is None:
             return
-        report = {"published": self.bus.published + 1, "rejected": dict(self.rejects), **(detail or {})}
+        self.flush_relay(self.last_step)
+        report = {
+            "published": self.bus.published - self.relays_sent + 1,  # relays are envelopes, not messages
+            "received": self.received,
+            "relays": self.relays_sent,
+            "rejected": dict(self.rejects),
+            **(detail or {}),
+        }
         try:
             self.event(STOPPED, self.name, json.dumps(report, sort_keys=True))
         finally:
+            if self.waker is not None:
+                self.waker.close()
             self.bus.close()
             self.bus = None
             self.heartbeat.stop()
@@ -142,30 +179,149 @@ class NodeRuntime:
 
     # --- inputs ------------------------------------------------------------------------------------------------
 
-    def subscribe(self, pattern: str) -> None:
-        assert self.bus is not None
-        self.bus.subscribe(pattern, self._on_sample)
+    @property
+    def received(self) -> int:
+        """Samples delivered to this node's inlets so far (wake-ups not counted)."""
+        return sum(inlet.received for inlet in self.inlets.values())
+
+    def subscribe(self, pattern: str, raw: bool = False) -> None:
+        """An inlet on ``pattern`` (relative to the swarm's prefix); ``raw``: hand its samples over undecoded."""
+        assert self.bus is not None and self.waker is not None
+        inlet = self.bus.inlet(f"{self.keys.prefix}/{pattern}")
+        self.inlets[pattern] = inlet
+        self.waker.inlets.append(inlet)
+        if raw:
+            self.raw.add(pattern)
 
     def subscribe_inputs(self) -> None:
         """Subscribe to every key this node reads, as the protocol table lists them for its role and name."""
         for pattern in keyspace.subscriptions(role_of(self.name), self.name):
-            self.subscribe(f"{self.keys.prefix}/{pattern}")
+            self.subscribe(pattern)
 
     def watch_liveliness(self) -> None:
         assert self.bus is not None
 
         def on_change(key: str, alive: bool) -> None:
-            self.inbox.put(Liveness(key.rsplit("/", 1)[-1], alive))
+            self.side.put(Liveness(key.rsplit("/", 1)[-1], alive))
+            if self.waker is not None:
+                self.waker.now()
 
         self.bus.watch_liveliness(self.keys.alive_all, on_change)
 
-    def _on_sample(self, key: str, payload: bytes, publish_ns: int | None) -> None:
+    def _accept(self, pattern: str, sample: tuple[str, bytes, int | None]) -> Inbound | RawSample | None:
+        key, payload, publish_ns = sample
+        if pattern in self.raw:
+            return RawSample(key, payload, publish_ns)
+        relative = self.keys.relative(key)
         try:
             msg = self.keys.accept(key, payload, self.robots)
         except RejectedMessage as exc:
+            if relative.split("/", 1)[0] in self.relaying:  # garbage too: the recorder files it
+                head = base64.b64encode(payload[:REJECTED_HEAD_BYTES]).decode()
+                self._relay(Relayed(key=relative, rejected=exc.reason, size=len(payload), head_b64=head), 0)
             self.reject(exc.reason, key, exc.detail)
-            return
-        self.inbox.put(Inbound(key, msg, publish_ns, time.time()))
+            return None
+        if relative.split("/", 1)[0] in self.relaying:
+            self._relay(Relayed(key=relative, json=msgspec.Raw(payload)), len(payload))
+        return Inbound(key, msg, publish_ns, time.time())
+
+    def _take(self) -> Inbound | RawSample | Liveness | None:
+        """The next input that is already here: liveliness first, then every inlet but the one a blocking wait
+        returned from, then that wait's sample (so a tick that woke the node is handled after what preceded it on
+        other keys), then the rest."""
+        with contextlib.suppress(queue.Empty):
+            return self.side.get_nowait()
+        held = self._held
+        for pattern, inlet in self.inlets.items():
+            if held is not None and inlet is held[0]:
+                continue
+            while (sample := inlet.take()) is not None:
+                item = self._accept(pattern, sample)
+                if item is not None:
+                    return item
+        if held is not None:
+            self._held = None
+            pattern = next(p for p, i in self.inlets.items() if i is held[0])
+            item = self._accept(pattern, held[1])
+            if item is not None:
+                return item
+            return self._take()
+        return None
+
+    def take_from(self, pattern: str) -> Inbound | RawSample | None:
+        """The next input already waiting on inlet ``pattern`` (None if none)."""
+        inlet = self.inlets[pattern]
+        if self._held is not None and self._held[0] is inlet:
+            sample, self._held = self._held[1], None
+            item = self._accept(pattern, sample)
+            if item is not None:
+                return item
+        while (sample := inlet.take()) is not None:
+            item = self._accept(pattern, sample)
+            if item is not None:
+                return item
+        return None
+
+    def take_others(self, pattern: str) -> list[Inbound | RawSample | Liveness]:
+        """Every input already waiting anywhere but on inlet ``pattern`` (liveliness first)."""
+        out: list[Inbound | RawSample | Liveness] = []
+        with contextlib.suppress(queue.Empty):
+            while True:
+                out.append(self.side.get_nowait())
+        for other in self.inlets:
+            if other != pattern:
+                while (item := self.take_from(other)) is not None:
+                    out.append(item)
+        return out
+
+    def block_on(self, pattern: str, timeout_s: float) -> None:
+        """Wait (GIL released) until a sample arrives on inlet ``pattern`` or the waker rings (at the latest after
+        ``timeout_s``); the sample stays for :meth:`take_from`. Raises Stopped once the node is asked to stop."""
+        self.heartbeat.beat()
+        if self.stop.is_set():
+            raise Stopped
+        assert self.waker is not None
+        if timeout_s < self.waker.idle_s:
+            self.waker.at(time.monotonic() + timeout_s)
+        inlet = self.inlets[pattern]
+        if self._held is None:
+            sample = inlet.wait()
+            if sample is not None:
+                self._held = (inlet, sample)
+
+    def ready(self) -> list[Inbound | RawSample | Liveness]:
+        """Every input that is already here, without blocking (a stopping node keeps what arrived)."""
+        out = []
+        while (item := self._take()) is not None:
+            out.append(item)
+        return out
+
+    def next(self, timeout_s: float, expect: str | None = None) -> Inbound | RawSample | Liveness | None:
+        """The next input, or None after ``timeout_s``; raises Stopped once the node is asked to stop. While
+        nothing is waiting, it blocks on the inlet ``expect`` (a relative pattern; default the first)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self.heartbeat.beat()
+            if self.stop.is_set():
+                raise Stopped
+            item = self._take()
+            if item is not None:
+                return item
+            remaining = deadline - time.monotonic()
+            if remaining <= 0 or not self.inlets:
+                if remaining > 0:
+                    self.stop.wait(min(remaining, 0.2))
+                    continue
+                return None
+            assert self.waker is not None
+            if remaining < self.waker.idle_s:
+                self.waker.at(deadline)
+            inlet = self.inlets.get(expect) if expect is not None else None
+            if inlet is None:
+                inlet = next(iter(self.inlets.values()))
+            sample = inlet.wait()
+            if sample is not None:
+                self._held = (inlet, sample)
 
     def reject(self, reason: str, key: str, detail: str) -> None:
         """Count one rejected input; the first of each reason is logged (and published as an event)."""
@@ -179,26 +335,33 @@ class NodeRuntime:
             if self.bus is not None:
                 self.event("rejected", self.name, json.dumps({"reason": reason, "key": key, "detail": detail[:200]}))
 
-    def next(self, timeout_s: float) -> Inbound | Liveness | None:
-        """The next inbox item, or None after ``timeout_s``; raises Stopped once the node is asked to stop."""
-        deadline = time.monotonic() + timeout_s
-        while True:
-            self.heartbeat.beat()
-            if self.stop.is_set():
-                raise Stopped
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                return None
-            try:
-                return self.inbox.get(timeout=min(remaining, 0.2))
-            except queue.Empty:
-                continue
-
     # --- outputs -----------------------------------------------------------------------------------------------
 
     def publish(self, key: str, msg: Message) -> None:
         assert self.bus is not None
-        self.bus.publish(key, msg)
+        self.last_step = max(self.last_step, msg.step)
+        relative = self.keys.relative(key)
+        if relative.split("/", 1)[0] in self.relaying:
+            data = encode(msg)
+            self.bus.publish_bytes(key, data)
+            self._relay(Relayed(key=relative, json=msgspec.Raw(data)), len(data))
+        else:
+            self.bus.publish(key, msg)
+
+    def _relay(self, item: Relayed, size: int) -> None:
+        self.relay.append(item)
+        self.relay_bytes += size + REJECTED_HEAD_BYTES
+        if self.relay_bytes > RELAY_BYTES:  # keep every relay well below MAX_PAYLOAD_BYTES
+            self.flush_relay(self.last_step)
+
+    def flush_relay(self, step: int) -> None:
+        """Hand the recorder what this node relays (:func:`keyspace.relayed_by`) since the last flush, in one
+        ``log/<name>`` message (nothing if there was nothing)."""
+        if not self.relay:
+            return
+        items, self.relay, self.relay_bytes = tuple(self.relay), [], 0
+        self.relays_sent += 1
+        self.publish(self.keys.prefix + f"/log/{self.name}", Relay(step=step, sender=self.name, items=items))
 
     def event(self, event: str, node: str, detail: str = "", step: int = 0) -> None:
         """Publish a NodeEvent on ``event/<this node>``."""

@@ -6,6 +6,7 @@ import json
 import os
 import re
 import signal
+import subprocess
 import time
 from collections import Counter
 from pathlib import Path
@@ -123,6 +124,28 @@ def test_recorder_drops_nothing(fig3_run) -> None:
         assert per_sender[sender] == report["published"], sender
 
 
+def test_32_robots_in_lockstep_reproduce_the_simulator_with_a_complete_recording(tmp_path: Path) -> None:
+    """At N = 32 (relayed outboxes, inboxes and reports; 36 processes), the same digest and summary as in process,
+    and the recording holds every message each node says it published, on its own channel."""
+    record = tmp_path / "n32.mcap"
+    args = ("--scenario", "fig3", "--robots", "32", "--steps", "30")
+    up = commnav("up", *args, "--record", str(record), "--json")
+    assert up.returncode == 0, up.stderr[-3000:]
+    sim = summary_of(commnav("sim", *args, "--json"))
+    assert {k: v for k, v in summary_of(up).items() if k != "mcap"} == sim
+    counts = topic_counts(record)
+    assert all(counts[f"/{family}/{j}"] == 30 for family in ("tx", "rx", "report") for j in range(32))
+    per_sender: Counter[str] = Counter()
+    with open(record, "rb") as f:
+        for schema, _channel, msg in make_reader(f).iter_messages():
+            if schema.name in TYPES_BY_SCHEMA:
+                per_sender[json.loads(msg.data)["sender"]] += 1
+    stopped = {e.sender: json.loads(e.detail) for e in events(record) if e.event == "stopped"}
+    assert set(stopped) >= {"world", "channel", "base", *map(str, range(32))}
+    assert {s: per_sender[s] for s in stopped} == {s: r["published"] for s, r in stopped.items()}
+    assert validate_every_message(record) == info(record)["messages"]
+
+
 def test_kill_9_robot_mid_run(tmp_path: Path) -> None:
     swarm = LiveSwarm(tmp_path, "--steps", "300", "--phase-timeout", "5")
     try:
@@ -142,6 +165,31 @@ def test_kill_9_robot_mid_run(tmp_path: Path) -> None:
     whole, alive_only = summary["connected_fraction"][2], summary["connected_fraction_alive"][2]
     assert whole <= (lost[0].step + 1) / 300 < 1.0  # its last report may be of the step its loss was noticed
     assert whole == pytest.approx(alive_only * lost[0].step / 300, abs=2 / 300)
+
+
+def test_a_killed_robot_restarted_without_id_claims_its_id_and_rejoins(tmp_path: Path) -> None:
+    """SIGKILL robot 2, start a robot with the same options but no ``--id``: it claims the id that became free, the
+    world readmits it where it last knew it, and the run completes with the loss and the return recorded."""
+    swarm = LiveSwarm(tmp_path, "--steps", "300", "--phase-timeout", "5")
+    try:
+        swarm.wait_for_step(40)
+        victim = swarm.children()["2"]
+        argv = [a.decode() for a in Path(f"/proc/{victim}/cmdline").read_bytes().split(b"\0") if a]
+        at = argv.index("--id")
+        os.kill(victim, signal.SIGKILL)
+        with open(tmp_path / "restarted.log", "wb") as log:
+            restarted = subprocess.Popen([*argv[:at], *argv[at + 2 :]], stdout=log, stderr=subprocess.STDOUT)
+        code, summary, stderr = swarm.finish()
+        assert restarted.wait(timeout=60) == 0
+    finally:
+        swarm.close()
+    assert code == 3, stderr[-2000:]  # the supervisor still reports the child it lost
+    assert summary is not None and summary["steps"] == 300 and summary["lost_robots"] == [2]
+    world = [e for e in events(swarm.record) if e.sender == "world" and e.node == "2"]
+    assert [e.event for e in world] == ["robot_lost", "robot_rejoined"]
+    assert 40 <= world[0].step < world[1].step < 300
+    assert summary["final"]["positions_m"][2] != [None, None]  # it moved again until the end
+    assert "robot id 2 claimed" in (swarm.record.with_suffix(".logs") / "world.log").read_text()
 
 
 def test_sigint_stops_every_child_and_leaves_a_complete_file(tmp_path: Path) -> None:
@@ -243,6 +291,7 @@ def test_realtime_clock_records_lateness(tmp_path: Path) -> None:
     late = [x for t in timing for x in t["late_reports_s"]]
     assert missed and late and min(late) > 0  # the frozen robot's reports came after their tick's deadline
     assert sum(t["reports_on_time"] for t in timing) > 0.9 * 4 * 100
+    assert 0 < summary["late_fraction"] < 0.2  # the frozen robot's late envelopes, among all of the run's
 
 
 def test_a_frozen_robot_is_dropped_and_only_it(tmp_path: Path) -> None:
