@@ -15,20 +15,25 @@ from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import msgspec
 import numpy as np
 
 from commnav_swarm import scenario as scenario_mod
 from commnav_swarm.control.registry import Controller, boundary_of, load_controller
+from commnav_swarm.model import learning
 from commnav_swarm.model.channel import ChannelModel, ChannelParams
+from commnav_swarm.model.learning import LearnedMap
 from commnav_swarm.model.filter import InfoState
 from commnav_swarm.model.navigation import NavWorld
 from commnav_swarm.model.sensing import SensingParams
 from commnav_swarm.model.target import TargetMotion, scripted_position
 from commnav_swarm.model.workspace import NoSafeDiscError, SafeDisc, safe_disc
 from commnav_swarm.scenario import Scenario, ScenarioError
+
+if TYPE_CHECKING:
+    from commnav_swarm.belief import Belief
 
 DISC_CLEARANCE_M = 0.5
 """Gap kept between the safe disc's edge and the robots, the target start and straddled obstacles."""
@@ -41,6 +46,7 @@ class Environment:
     scenario: Scenario
     channel: ChannelModel
     disc: SafeDisc
+    prior_map: LearnedMap | None = None  # learned knowledge: the map of the site survey
 
     @classmethod
     def build(cls, s: Scenario, disc: SafeDisc | None = None) -> Environment:
@@ -50,37 +56,27 @@ class Environment:
         nodes through :func:`save_disc` / :func:`load_disc`), which saves each process the distance transform.
         """
         channel = ChannelModel(channel_params(s), s.seed)
-        believed = channel.believed_map_db()
         threshold = s.channel.base_threshold_db
-        safe = believed > threshold
+        prior_map = None
+        if s.channel.knowledge == "learned":  # the map of the site survey (commnav_swarm.belief)
+            prior_map = learning.learn(channel.params, survey_bank_of(s, channel), s.channel.learning.max_samples)
+            believed = prior_map.maps_db[0]
+            safe = prior_map.safe_mask(threshold, s.channel.learning.confidence)
+        else:
+            believed = channel.believed_map_db()
+            safe = believed > threshold
         _require_safe_start(s, channel, believed, threshold)
         if disc is not None:
-            env = cls(s, channel, disc)
+            env = cls(s, channel, disc, prior_map)
             env._require_trajectory_in_disc()
             return env
         robots = np.array([r.position_m for r in s.robots])
-        radii = np.array([r.radius_m for r in s.robots])
-        # The paper assumes the robots' start and the whole trajectory of the target lie in the safe region, and that
-        # the sweet spot does too: the disc must hold every robot and the sweet-spot ring (r_s plus a robot's radius)
-        # around every point of the target's path. Only navigation.partial_ring_ok allows a disc that holds the
-        # path itself but cuts the ring (then reported as such in the summary).
         path = ring_extremes_m(target_path_m(s))
         ring_m = ring_radius_m(s)
-        centers = np.vstack([robots, path])
-        with_ring = (centers, np.append(radii, np.full(len(path), ring_m)))
-        path_only = (centers, np.append(radii, np.zeros(len(path))))
+        with_ring, path_only = required_discs(s, robots, path)
 
         def find(alternatives: list[tuple[np.ndarray, np.ndarray]]) -> SafeDisc:
-            return safe_disc(
-                channel.grid.points_m,
-                channel.grid.resolution_m,
-                safe,
-                s.workspace.radius_m,
-                np.array([o.center_m for o in s.obstacles]).reshape(-1, 2),
-                np.array([o.radius_m for o in s.obstacles]),
-                alternatives,
-                DISC_CLEARANCE_M,
-            )
+            return disc_in(s, channel, safe, alternatives)
 
         try:
             disc = find([with_ring, path_only] if s.navigation.partial_ring_ok else [with_ring])
@@ -100,9 +96,33 @@ class Environment:
                 f"(the ring needs {ring_m + DISC_CLEARANCE_M:g} m); move the target or the robots towards the base, "
                 "or set navigation.partial_ring_ok = true to plan with a disc that cuts the ring"
             ) from None
-        env = cls(s, channel, disc)
+        env = cls(s, channel, disc, prior_map)
         env._require_trajectory_in_disc()
         return env
+
+    # --- what the nodes believe about the channel (commnav_swarm.belief) --------------------------------------
+
+    @cached_property
+    def belief(self) -> Belief:
+        """The map and disc every node starts with: the scenario's fixed map, or the survey's learned map."""
+        from commnav_swarm.belief import Belief, bilinear, map_message
+
+        if self.prior_map is None:
+            return Belief(0, self.disc, self.channel.believed_snr_bilinear_db)
+        prior = self.prior_map
+        msg = map_message(0, 0, prior, self.disc, len(prior.counts) and int(prior.counts.sum()))
+        return Belief(0, self.disc, bilinear(self.channel.grid.axis_m, lambda: prior.maps_db[0]), prior, msg)
+
+    @cached_property
+    def learned_beliefs(self) -> dict:
+        """(version, step) → the Belief a map message gave, so a process builds each learned map once."""
+        return {}
+
+    def shield_world_for(self, disc: SafeDisc) -> NavWorld:
+        """:attr:`shield_world` for a node that plans with ``disc`` (a learned map's, which changes)."""
+        if disc == self.disc or boundary_of(self.controller) == "workspace":
+            return self.shield_world
+        return NavWorld(self.obstacle_centers_m, self.obstacle_radii_m, np.array(disc.center_m), disc.radius_m)
 
     # --- parameters of the pure models ----------------------------------------------------------------------
 
@@ -195,6 +215,54 @@ class Environment:
                 f"disc (centre {self.disc.center_m}, radius {self.disc.radius_m:.1f} m); set "
                 "navigation.partial_ring_ok = true to allow it"
             )
+
+
+def required_discs(
+    s: Scenario, robots_m: np.ndarray, path_m: np.ndarray | None = None
+) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """What the safe disc must hold: (every robot's body and the sweet-spot ring around every extreme point of the
+    target's path, every robot and the path alone). The paper assumes the robots' start and the whole trajectory of
+    the target lie in the safe region, and that the sweet spot does too; only navigation.partial_ring_ok allows a
+    disc that holds the path itself but cuts the ring (then reported as such in the summary)."""
+    path = ring_extremes_m(target_path_m(s)) if path_m is None else path_m
+    radii = np.array([r.radius_m for r in s.robots])
+    centers = np.vstack([np.asarray(robots_m, dtype=float).reshape(-1, 2), path])
+    with_ring = (centers, np.append(radii, np.full(len(path), ring_radius_m(s))))
+    path_only = (centers, np.append(radii, np.zeros(len(path))))
+    return with_ring, path_only
+
+
+def disc_in(
+    s: Scenario, channel: ChannelModel, safe: np.ndarray, alternatives: list[tuple[np.ndarray, np.ndarray]]
+) -> SafeDisc:
+    """The largest disc in the believed-safe cells ``safe`` that holds the first satisfiable alternative
+    (:func:`~commnav_swarm.model.workspace.safe_disc`); raises NoSafeDiscError."""
+    return safe_disc(
+        channel.grid.points_m,
+        channel.grid.resolution_m,
+        safe,
+        s.workspace.radius_m,
+        np.array([o.center_m for o in s.obstacles]).reshape(-1, 2),
+        np.array([o.radius_m for o in s.obstacles]),
+        alternatives,
+        DISC_CLEARANCE_M,
+    )
+
+
+def find_disc(env: Environment, safe: np.ndarray, required: tuple) -> SafeDisc:
+    """A learned map's disc: the largest one in ``safe`` holding every robot and the ring (or, with
+    navigation.partial_ring_ok, the path alone); raises NoSafeDiscError."""
+    with_ring, path_only = required
+    alternatives = [with_ring, path_only] if env.scenario.navigation.partial_ring_ok else [with_ring]
+    return disc_in(env.scenario, env.channel, safe, alternatives)
+
+
+def survey_bank_of(s: Scenario, channel: ChannelModel) -> learning.SampleBank:
+    """The site survey of a learned-knowledge run: ``channel.learning.prior_samples`` samples of the true channel."""
+    bank = learning.SampleBank(channel.grid)
+    points = learning.survey_points_m(channel.params, s.channel.learning.prior_samples, s.seed)
+    bank.add(points, learning.survey_snr_db(channel, points, s.seed))
+    return bank
 
 
 def target_motion(s: Scenario) -> TargetMotion:

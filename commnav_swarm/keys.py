@@ -70,6 +70,10 @@ class Keys:
     def estimate(self) -> str:
         return f"{self.prefix}/estimate"
 
+    @property
+    def map(self) -> str:
+        return f"{self.prefix}/map"
+
     def tx(self, src: str) -> str:
         return f"{self.prefix}/tx/{src}"
 

@@ -105,6 +105,37 @@ class Estimate(Message, kw_only=True):
     connected: tuple[RobotId, ...]
 
 
+MAX_MAP_SAMPLES = 4096
+"""The most kriging samples a map message may carry (``channel.learning.max_samples`` is at most this)."""
+
+
+class MapEstimate(Message, kw_only=True):
+    """Base → robots and the log (``channel.knowledge = "learned"``): the base's learned SNR map — the fitted path
+    loss (γ0, n_p, obstacle losses), the shadowing covariance and nugget, the bounded samples kriging needs
+    (positions and residuals from the trend; each sample's nugget τ²/n follows from its count) and the safe disc the
+    base derived from it. Any node predicts the same map from it (:mod:`commnav_swarm.model.learning`).
+
+    On the ``map`` key ``robot`` is None; a copy sent to robot j through the proxy names it (a downlink packet).
+    """
+
+    description: ClassVar[str] = "learned SNR map: path-loss fit, shadowing covariance, kriging samples, safe disc"
+    robot: RobotId | None = None
+    version: Annotated[int, msgspec.Meta(ge=0)]
+    gamma0_db: float
+    path_loss_exponent: Annotated[float, msgspec.Meta(ge=0.0)]
+    attenuation_db: tuple[Annotated[float, msgspec.Meta(ge=0.0)], ...]
+    sill_db2: Annotated[float, msgspec.Meta(ge=0.0)]
+    decorrelation_m: Annotated[float, msgspec.Meta(gt=0.0)]
+    nugget_db2: Annotated[float, msgspec.Meta(ge=0.0)]
+    samples_m: Annotated[tuple[Point, ...], msgspec.Meta(max_length=MAX_MAP_SAMPLES)]
+    residual_db: Annotated[tuple[float, ...], msgspec.Meta(max_length=MAX_MAP_SAMPLES)]
+    counts: Annotated[tuple[Annotated[float, msgspec.Meta(gt=0.0)], ...], msgspec.Meta(max_length=MAX_MAP_SAMPLES)]
+    disc_center_m: Point
+    disc_radius_m: Annotated[float, msgspec.Meta(gt=0.0)]
+    disc_obstacles: tuple[Annotated[int, msgspec.Meta(ge=0)], ...]
+    samples_seen: Annotated[int, msgspec.Meta(ge=0)] = 0  # measurements behind the fit (survey, uplinks, losses)
+
+
 class RobotReport(Message, kw_only=True):
     """Robot → world, closes the robot's step k: its new position q_j[k+1] and what drove the move."""
 
@@ -117,7 +148,7 @@ class RobotReport(Message, kw_only=True):
     shielded: bool = False  # the safety shield shortened this step (a body the planner did not know was near)
 
 
-PacketMessage = Measurement | LocalEstimate | Control | Beacon
+PacketMessage = Measurement | LocalEstimate | Control | Beacon | MapEstimate
 """What robots and the base send each other (through the proxy); each has its entry (kind, direction, owner) in
 :mod:`commnav_swarm.protocol.packets`."""
 
@@ -127,6 +158,7 @@ class Addressed(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields
 
     peer: NodeName
     msg: PacketMessage
+    snr_db: float | None = None  # in an Inbox: the SNR the receiver measured for this packet [dB]
 
 
 class Outbox(Message, kw_only=True):
@@ -186,6 +218,7 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     LinkDecision,
     Estimate,
     RobotReport,
+    MapEstimate,
     Outbox,
     Inbox,
     LinkBatch,

@@ -17,6 +17,7 @@ class Packet:
     src: str
     dst: str
     msg: Message
+    snr_db: float | None = None  # a delivered packet: the SNR its receiver measured [dB]
 
     @property
     def kind(self) -> str:

@@ -99,6 +99,26 @@ class Sensing(_Struct, kw_only=True):
     sweet_spot_radius_m: PositiveFloat = 10.0  # r_s
 
 
+class Learning(_Struct, kw_only=True):
+    """``channel.knowledge = "learned"``: how the base learns its map (:mod:`commnav_swarm.model.learning`)."""
+
+    # A-priori measurements (a site survey): positions uniform over the workspace, SNR of the true channel with its
+    # multipath. 200 is 0.4 % of the 45 000 half-metre cells of the presets' 60 m workspace; the fit needs a few
+    # samples per parameter and the variogram a few pairs per 1 m lag bin.
+    prior_samples: Annotated[int, msgspec.Meta(ge=10, le=1_000_000)] = 200
+    # The base refits, recomputes the safe disc and publishes its map every this many steps (25: every 6.25 s at
+    # the default step), and also learns from every uplink in between.
+    update_every: Annotated[int, msgspec.Meta(ge=1)] = 25
+    # z of the safe region: the believed mean SNR less z kriging standard deviations must exceed γ_t. 1.0 is
+    # "safe with 84 % probability" where the map is uncertain; 0 plans with the predicted mean alone.
+    confidence: Annotated[float, msgspec.Meta(ge=0.0, le=10.0)] = 1.0
+    # Bound on the aggregated samples the prediction (and each map message) carries: more are merged into coarser
+    # cells. 1024 samples make a map message of ~60 kB.
+    max_samples: Annotated[int, msgspec.Meta(ge=16, le=4096)] = 1024
+    # Lost uplinks enter as censored observations (SNR below γ_t) at the robot's last known position.
+    censored: bool = True
+
+
 class Channel(_Struct, kw_only=True):
     """Eq. 9–10 and the receivers; see :mod:`commnav_swarm.model.channel`."""
 
@@ -128,10 +148,13 @@ class Channel(_Struct, kw_only=True):
     scatterers: Annotated[int, msgspec.Meta(ge=1, le=4096)] = 32
     base_threshold_db: float = 10.0  # γ_t: roughly the SNR a robust QPSK link needs for error-free packets
     robot_threshold_db: float = 10.0  # γ_r
-    # The map the nodes plan with: "exact" (the true map, multipath sampled at the cell centres) or "no_multipath"
-    # (path loss and obstacle losses only: the paper's noisy map; the random shadowing field is unknown to it too).
-    knowledge: Literal["exact", "no_multipath"] = "exact"
+    # The map the nodes plan with: "exact" (the true map, multipath sampled at the cell centres), "no_multipath"
+    # (path loss and obstacle losses only: the paper's noisy map; the random shadowing field is unknown to it too) or
+    # "learned" (fitted and kriged from measurements by the base, see [channel.learning] and
+    # commnav_swarm.model.learning).
+    knowledge: Literal["exact", "no_multipath", "learned"] = "exact"
     map_resolution_m: PositiveFloat = 0.5  # SNR-map cell: below the 3.09 m shadowing decorrelation distance
+    learning: Learning = Learning()
 
 
 class Navigation(_Struct, kw_only=True):

@@ -59,6 +59,8 @@ def _run(scenario: Scenario, env: Environment, keys: Keys, bus: MemoryBus, build
         _deliver(bus, keys, up)
         b, estimate, downlink = base.step(b, k, _inbox(bus, keys, BASE), env)
         bus.publish(keys.estimate, estimate)
+        if b.published is not None:
+            bus.publish(keys.map, b.published)
         bus.publish(keys.tx(BASE), outbox(k, BASE, "fuse", downlink))
         _deliver(bus, keys, channel.route_down(_outboxes(bus, keys), tick, env, up.held))
         reports = {}

@@ -16,8 +16,10 @@ import numpy as np
 from commnav_swarm.control.observation import Observation
 from commnav_swarm.control.registry import ControllerError
 from commnav_swarm.model import navigation as nav
+from commnav_swarm.model.workspace import SafeDisc
 
 if TYPE_CHECKING:
+    from commnav_swarm.belief import Belief
     from commnav_swarm.environment import Environment
     from commnav_swarm.model.filter import InfoState
 
@@ -32,10 +34,13 @@ def observe(
     estimate: InfoState,
     connected: tuple[int, ...],
     radii_m: dict[int, float] | None = None,
+    belief: Belief | None = None,
 ) -> Observation:
     """The Observation of a caller that knows ``positions_m`` (robot → q_j[k]) and estimates the target as
-    ``estimate``; ``radii_m`` overrides the scenario's radii (a robot takes its neighbours' from their beacons)."""
+    ``estimate``; ``radii_m`` overrides the scenario's radii (a robot takes its neighbours' from their beacons);
+    ``belief``: the caller's map and safe disc, if they are not the run's fixed ones (a learned map)."""
     s = env.scenario
+    b = env.belief if belief is None else belief
     n = len(s.robots)
     q = np.full((n, 2), np.nan)
     radii = env.robot_radii_m.copy()
@@ -57,14 +62,14 @@ def observe(
         sweet_spot_radius_m=s.sensing.sweet_spot_radius_m,
         max_step_m=s.navigation.max_step_m,
         base_m=np.array(s.base.position_m, dtype=float),
-        safe_disc_center_m=np.array(env.disc.center_m),
-        safe_disc_radius_m=env.disc.radius_m,
-        safe_disc_obstacles=env.disc.obstacles_inside,
+        safe_disc_center_m=np.array(b.disc.center_m),
+        safe_disc_radius_m=b.disc.radius_m,
+        safe_disc_obstacles=b.disc.obstacles_inside,
         workspace_radius_m=s.workspace.radius_m,
         obstacle_centers_m=env.obstacle_centers_m.copy(),
         obstacle_radii_m=env.obstacle_radii_m.copy(),
         base_threshold_db=s.channel.base_threshold_db,
-        believed_snr_db=env.channel.believed_snr_bilinear_db,
+        believed_snr_db=b.snr_db,
         params=env.controller_params,
     )
 
@@ -90,7 +95,8 @@ def plan(env: Environment, obs: Observation) -> np.ndarray | None:
     if not np.isfinite(u).all():
         raise ControllerError(f"controller {name!r} returned a step that is not finite: {u.tolist()}")
     u = nav.saturate(u, obs.max_step_m)
-    world = env.shield_world
+    disc = SafeDisc(tuple(obs.safe_disc_center_m.tolist()), obs.safe_disc_radius_m, obs.safe_disc_obstacles)
+    world = env.shield_world_for(disc)
     known = np.asarray(obs.known, dtype=np.intp)
     q = np.asarray(obs.positions_m)
     controlled = np.asarray(obs.controlled, dtype=np.intp)

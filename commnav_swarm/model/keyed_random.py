@@ -37,6 +37,8 @@ class Purpose(IntEnum):
     SHADOWING_FIELD = 5
     MULTIPATH_FIELD = 6
     MULTIPATH_WAVES = 7
+    SITE_SURVEY = 16  # the learned map's a-priori measurement positions
+    SITE_SURVEY_FADING = 17  # their per-packet fading draws
 
 
 def uniforms(seed: int, purpose: Purpose, a: int, b: int, step: int, n: int) -> list[float]:

@@ -1,7 +1,7 @@
 """The base-station process: fuses what the proxy delivered and (centralized) sends every connected robot its control.
 
 Subscribes: ``tick``, ``rx/base`` (its Inbox: measurements or local estimates), ``event/world``.
-Publishes: ``tx/base`` (its Outbox: the controls; empty when decentralized), ``estimate``.
+Publishes: ``tx/base`` (its Outbox: the controls; empty when decentralized; learned maps), ``estimate``, ``map``.
 
 Lockstep: it fuses step k when its up-phase Inbox arrives (bounded wait). Real time: it fuses at 40 % of the step
 period with whatever has arrived; later packets are dropped and their lateness is recorded.
@@ -45,6 +45,8 @@ class BaseNode(InboxNode):
         state, estimate, downlink = base.step(state, k, self.inbox.pop(k), self.env)
         rt.publish(rt.keys.tx(BASE), outbox(k, BASE, "fuse", downlink))
         rt.publish(rt.keys.estimate, estimate)
+        if state.published is not None:
+            rt.publish(rt.keys.map, state.published)
         return state
 
 

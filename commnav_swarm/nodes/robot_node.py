@@ -9,6 +9,7 @@ step period with whatever has arrived; later packets are dropped and their laten
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 import uuid
@@ -77,7 +78,7 @@ class RobotNode(InboxNode):
         if self.opts.realtime:
             # The world keeps a robot whose report came late where it last knew it: adopt that position.
             position = dict(zip(tick.robots, tick.positions_m, strict=True))[self.robot_id]
-            state = robot.RobotState(state.robot, position, state.local)
+            state = dataclasses.replace(state, position_m=position)
         state, packets = robot.sense(state, tick, self.env)
         rt.publish(rt.keys.tx(me), outbox(k, me, "sense", packets))
         if self.opts.realtime:

@@ -16,7 +16,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from commnav_swarm.messages import Estimate, Inbox, LinkBatch, Message, NodeEvent, Outbox, RobotReport, Tick
+from commnav_swarm.messages import (
+    Estimate,
+    Inbox,
+    LinkBatch,
+    MapEstimate,
+    Message,
+    NodeEvent,
+    Outbox,
+    RobotReport,
+    Tick,
+)
 from commnav_swarm.protocol.names import BASE, CHANNEL, RECORDER, ROBOT, SUPERVISOR, WORLD
 
 NODE_ROLES = (WORLD, CHANNEL, BASE, ROBOT, RECORDER)
@@ -70,6 +80,7 @@ KEYS: tuple[KeySpec, ...] = (
     ),
     KeySpec("links", "put", LinkBatch, (CHANNEL,), _readers(RECORDER, SUPERVISOR), sender=CHANNEL),
     KeySpec("estimate", "put", Estimate, (BASE,), _readers(RECORDER, SUPERVISOR), sender=BASE),
+    KeySpec("map", "put", MapEstimate, (BASE,), _readers(RECORDER), sender=BASE),
     KeySpec("report/<robot>", "put", RobotReport, (ROBOT,), _readers(WORLD, RECORDER, SUPERVISOR)),
     KeySpec(
         "event/<node>",

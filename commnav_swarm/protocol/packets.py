@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal, get_args
 
-from commnav_swarm.messages import Beacon, Control, LocalEstimate, Measurement, Message, PacketMessage
+from commnav_swarm.messages import Beacon, Control, LocalEstimate, MapEstimate, Measurement, Message, PacketMessage
 
 Direction = Literal["uplink", "downlink", "broadcast"]
 """uplink: a robot to the base; downlink: the base to a robot; broadcast: a robot to every other robot (``all``)."""
@@ -36,6 +36,7 @@ PACKETS: tuple[PacketKind, ...] = (
     PacketKind("info", LocalEstimate, "uplink", "author", "decentralized: a robot's local posterior for the base"),
     PacketKind("ctrl", Control, "downlink", "addressee", "centralized: the base's control for one robot"),
     PacketKind("beacon", Beacon, "broadcast", "author", "decentralized: a robot's position for its neighbours"),
+    PacketKind("map", MapEstimate, "downlink", "addressee", "learned knowledge: the base's map for one robot"),
 )
 
 KINDS: tuple[str, ...] = tuple(p.kind for p in PACKETS)

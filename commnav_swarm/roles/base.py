@@ -4,18 +4,24 @@ control with the scenario's controller (by default the time-varying navigation f
 Centralized: the raw measurements that arrived are fused with R_j built from the base's own predicted estimate;
 N_b[k] is the set of robots whose measurement arrived, and only they receive a control. Decentralized: the arrived
 local posteriors are fused with channel filters (:mod:`commnav_swarm.model.filter`); robots steer themselves.
+
+Learned knowledge (:mod:`commnav_swarm.belief`): the base also learns its map from the uplinks (their positions and
+measured SNR) and the lost ones, refits every ``channel.learning.update_every`` steps — before it plans that step —
+and sends the new map to every robot with the step's downlink; ``published`` is the map to put on the ``map`` key.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
+import msgspec
 import numpy as np
 
+from commnav_swarm.belief import Belief, MapLearner
 from commnav_swarm.control import harness
 from commnav_swarm.environment import Environment
 from commnav_swarm.keys import BASE, robot_node
-from commnav_swarm.messages import Control, Estimate, LocalEstimate, Measurement
+from commnav_swarm.messages import Control, Estimate, LocalEstimate, MapEstimate, Measurement
 from commnav_swarm.model import filter as info_filter
 from commnav_swarm.model.filter import ChannelFilterFusion, InfoState
 from commnav_swarm.model.sensing import noise_covariance
@@ -24,22 +30,50 @@ from commnav_swarm.packet import Packet
 
 @dataclass(frozen=True, slots=True)
 class BaseState:
-    """The base's estimate after the last step: a plain IF (centralized) or channel-filter fusion."""
+    """The base's estimate after the last step: a plain IF (centralized) or channel-filter fusion; with learned
+    knowledge its learner, the controls it sent last step and the map it published this step (None: none)."""
 
     estimate: InfoState
     fusion: ChannelFilterFusion | None
+    learner: MapLearner | None = None
+    sent_m: dict[int, tuple[float, float]] = field(default_factory=dict)
+    published: MapEstimate | None = None
 
 
 def start(env: Environment) -> BaseState:
+    learner = MapLearner.start(env) if env.scenario.channel.knowledge == "learned" else None
+    fusion = None
     if env.scenario.mode == "decentralized":
         fusion = ChannelFilterFusion.start(env.prior, len(env.scenario.robots))
-        return BaseState(env.prior, fusion)
-    return BaseState(env.prior, None)
+    return BaseState(env.prior, fusion, learner)
+
+
+def belief_of(s: BaseState, env: Environment) -> Belief:
+    """The map and disc the base plans with."""
+    return env.belief if s.learner is None else s.learner.belief
+
+
+def _learn(s: BaseState, k: int, inbox: list[Packet], env: Environment) -> tuple[MapEstimate | None, list[Packet]]:
+    """Feed step k's uplinks to the learner; at a refit step, the new map and its copies for every robot."""
+    if s.learner is None:
+        return None, []
+    arrived = {
+        p.msg.robot: (p.msg.position_m, p.snr_db) for p in inbox if isinstance(p.msg, Measurement | LocalEstimate)
+    }
+    s.learner.observe(k, arrived, s.sent_m)
+    msg = s.learner.refit(k)
+    if msg is None:  # the map of the start goes on the map key with step 0 (every node built it already)
+        return (s.learner.belief.message if k == 0 else None), []
+    copies = [
+        Packet(BASE, robot_node(j), msgspec.structs.replace(msg, robot=j)) for j in range(len(env.scenario.robots))
+    ]
+    return msg, copies
 
 
 def step(s: BaseState, k: int, inbox: list[Packet], env: Environment) -> tuple[BaseState, Estimate, list[Packet]]:
     """Fuse step k's delivered uplinks; return the new state, the Estimate to publish and the downlink packets."""
     A, Q = env.target_motion.A, env.target_motion.Q_m2
+    published, maps = _learn(s, k, inbox, env)
     if s.fusion is not None:
         posteriors = {
             p.msg.robot: InfoState(np.asarray(p.msg.y), np.asarray(p.msg.Y))
@@ -47,8 +81,8 @@ def step(s: BaseState, k: int, inbox: list[Packet], env: Environment) -> tuple[B
             if isinstance(p.msg, LocalEstimate)
         }
         fusion = info_filter.fuse_channel_filters(s.fusion, k, A, Q, posteriors)
-        state = BaseState(fusion.fused, fusion)
-        return state, _estimate(k, fusion.fused, tuple(sorted(posteriors))), []
+        state = BaseState(fusion.fused, fusion, s.learner, {}, published)
+        return state, _estimate(k, fusion.fused, tuple(sorted(posteriors))), maps
 
     arrived = {p.msg.robot: p.msg for p in inbox if isinstance(p.msg, Measurement)}
     connected = tuple(sorted(arrived))
@@ -59,17 +93,22 @@ def step(s: BaseState, k: int, inbox: list[Packet], env: Environment) -> tuple[B
         for j in connected
     ]
     posterior = info_filter.update(predicted, measurements)
-    downlink = _controls(k, posterior, arrived, env)
-    return BaseState(posterior, None), _estimate(k, posterior, connected), downlink
+    downlink = _controls(k, posterior, arrived, env, belief_of(s, env))
+    sent = {p.msg.robot: p.msg.u_m for p in downlink} if s.learner is not None else {}
+    state = BaseState(posterior, None, s.learner, sent, published)
+    return state, _estimate(k, posterior, connected), downlink + maps
 
 
-def _controls(k: int, posterior: InfoState, arrived: dict[int, Measurement], env: Environment) -> list[Packet]:
+def _controls(
+    k: int, posterior: InfoState, arrived: dict[int, Measurement], env: Environment, belief: Belief
+) -> list[Packet]:
     """u_j for every j in N_b[k] from the scenario's controller (``paper-nf``: Eq. 17 at x̂[k|k]); the base knows
     the positions of the robots whose measurement arrived, and only those."""
     if not arrived:
         return []
     connected = tuple(sorted(arrived))
-    obs = harness.observe(env, k, connected, {j: m.position_m for j, m in arrived.items()}, posterior, connected)
+    positions = {j: m.position_m for j, m in arrived.items()}
+    obs = harness.observe(env, k, connected, positions, posterior, connected, belief=belief)
     u = harness.plan(env, obs)
     if u is None:  # the controller chose not to control this step: the robots search
         return []

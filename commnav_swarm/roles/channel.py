@@ -99,7 +99,7 @@ def route_up(outboxes: list[Outbox], tick: Tick, env: Environment) -> Routed:
     to_base, held = [], {}
     for p, d in decisions:
         if d.delivered:
-            item = Addressed(peer=p.src, msg=p.msg)
+            item = Addressed(peer=p.src, msg=p.msg, snr_db=d.snr_db)
             (to_base.append(item) if p.dst == BASE else held.setdefault(p.dst, []).append(item))
     k = tick.step
     inbox = Inbox(step=k, sender=CHANNEL, phase="route_up", packets=tuple(to_base))
@@ -112,7 +112,7 @@ def route_down(outboxes: list[Outbox], tick: Tick, env: Environment, held: dict[
     box = {robot_node(j): list(held.get(robot_node(j), [])) for j in tick.robots}
     for p, d in decisions:
         if d.delivered and p.dst in box:
-            box[p.dst].append(Addressed(peer=p.src, msg=p.msg))
+            box[p.dst].append(Addressed(peer=p.src, msg=p.msg, snr_db=d.snr_db))
     k = tick.step
     inboxes = {
         dst: Inbox(step=k, sender=CHANNEL, phase="route_down", packets=tuple(items)) for dst, items in box.items()
@@ -126,7 +126,7 @@ def route_now(outbox: Outbox, tick: Tick, env: Environment) -> Routed:
     box: dict[str, list[Addressed]] = {}
     for p, d in decisions:
         if d.delivered:
-            box.setdefault(p.dst, []).append(Addressed(peer=p.src, msg=p.msg))
+            box.setdefault(p.dst, []).append(Addressed(peer=p.src, msg=p.msg, snr_db=d.snr_db))
     k = tick.step
     inboxes = {dst: Inbox(step=k, sender=CHANNEL, phase="realtime", packets=tuple(items)) for dst, items in box.items()}
     return Routed(_batch(k, "realtime", decisions), inboxes, {}, unroutable)
@@ -134,7 +134,7 @@ def route_now(outbox: Outbox, tick: Tick, env: Environment) -> Routed:
 
 def inbox_packets(inbox: Inbox, me: str) -> list[Packet]:
     """An Inbox as the packets a role's step takes."""
-    return [Packet(a.peer, me, a.msg) for a in inbox.packets]
+    return [Packet(a.peer, me, a.msg, a.snr_db) for a in inbox.packets]
 
 
 def _batch(k: int, phase: str, decisions: list[tuple[Packet, LinkDecision]]) -> LinkBatch:

@@ -7,18 +7,22 @@
   backtracking (:func:`commnav_swarm.model.navigation.safe_step`). Every step passes the safety shield
   (:mod:`commnav_swarm.model.motion`), which reads the true positions of nearby bodies from the Tick as a
   proximity sensor would; the report says whether it had to shorten the step.
+
+Learned knowledge: a robot plans and shields with the latest map the base sent it whose disc holds it
+(:func:`commnav_swarm.belief.adopt`); a lost map packet leaves it with the map it had.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
+from commnav_swarm.belief import Belief, adopt, learned_belief
 from commnav_swarm.control import harness
 from commnav_swarm.environment import Environment
 from commnav_swarm.keys import BASE, BROADCAST, robot_node
-from commnav_swarm.messages import Beacon, Control, LocalEstimate, Measurement, RobotReport, Tick
+from commnav_swarm.messages import Beacon, Control, LocalEstimate, MapEstimate, Measurement, RobotReport, Tick
 from commnav_swarm.model import filter as info_filter
 from commnav_swarm.model.filter import InfoState
 from commnav_swarm.model.motion import random_search_step, shielded_step
@@ -30,16 +34,29 @@ Point = tuple[float, float]
 
 @dataclass(frozen=True, slots=True)
 class RobotState:
-    """q_j[k] and, in the decentralized mode, the local filter's posterior after the last sense."""
+    """q_j[k], in the decentralized mode the local filter's posterior after the last sense, and the map and safe
+    disc the robot plans with (None: the run's fixed ones, :attr:`Environment.belief`)."""
 
     robot: int
     position_m: Point
     local: InfoState | None
+    belief: Belief | None = None
 
 
 def start(env: Environment, robot: int) -> RobotState:
     local = env.prior if env.scenario.mode == "decentralized" else None
     return RobotState(robot, env.scenario.robots[robot].position_m, local)
+
+
+def receive_map(s: RobotState, inbox: list[Packet], env: Environment) -> RobotState:
+    """The state after this step's map packets (the base's, naming this robot), if any arrived."""
+    maps = [p.msg for p in inbox if isinstance(p.msg, MapEstimate) and p.src == BASE and p.msg.robot == s.robot]
+    if not maps:
+        return s
+    current = env.belief if s.belief is None else s.belief
+    received = learned_belief(env, max(maps, key=lambda m: m.version))
+    chosen = adopt(current, received, s.position_m, float(env.robot_radii_m[s.robot]))
+    return s if chosen is current else replace(s, belief=chosen)
 
 
 def sense(s: RobotState, tick: Tick, env: Environment) -> tuple[RobotState, list[Packet]]:
@@ -66,13 +83,14 @@ def sense(s: RobotState, tick: Tick, env: Environment) -> tuple[RobotState, list
     beacon = Beacon(
         step=k, sender=me, robot=s.robot, position_m=s.position_m, radius_m=float(env.robot_radii_m[s.robot])
     )
-    state = RobotState(s.robot, s.position_m, local)
+    state = replace(s, local=local)
     return state, [Packet(me, BASE, info), Packet(me, BROADCAST, beacon)]
 
 
 def act(s: RobotState, tick: Tick, inbox: list[Packet], env: Environment) -> tuple[RobotState, RobotReport]:
     """Move once from what was delivered this step, through the safety shield, and report q_j[k+1]."""
     k = tick.step
+    s = receive_map(s, inbox, env)
     neighbours: tuple[int, ...] = ()
     if s.local is None:
         controls = [p.msg for p in inbox if isinstance(p.msg, Control) and p.src == BASE and p.msg.robot == s.robot]
@@ -91,14 +109,15 @@ def act(s: RobotState, tick: Tick, inbox: list[Packet], env: Environment) -> tup
         estimate = _point(mean)
     radii = env.robot_radii
     others = [(x, y, radii[j]) for j, (x, y) in zip(tick.robots, tick.positions_m, strict=True) if j != s.robot]
+    shield = env.shield_world if s.belief is None else env.shield_world_for(s.belief.disc)
     dx, dy = shielded_step(
         s.position_m,
         radii[s.robot],
         (float(u[0]), float(u[1])),
         others,
         env.obstacle_discs,
-        (float(env.shield_world.disc_center_m[0]), float(env.shield_world.disc_center_m[1])),
-        env.shield_world.disc_radius_m,
+        (float(shield.disc_center_m[0]), float(shield.disc_center_m[1])),
+        shield.disc_radius_m,
     )
     new_q = (s.position_m[0] + dx, s.position_m[1] + dy)
     shielded = (dx, dy) != (float(u[0]), float(u[1]))
@@ -112,7 +131,7 @@ def act(s: RobotState, tick: Tick, inbox: list[Packet], env: Environment) -> tup
         estimate_m=estimate,
         shielded=shielded,
     )
-    return RobotState(s.robot, new_q, s.local), report
+    return replace(s, position_m=new_q), report
 
 
 def _decentralized_control(s: RobotState, beacons: dict[int, Beacon], env: Environment, k: int) -> np.ndarray:
@@ -122,7 +141,7 @@ def _decentralized_control(s: RobotState, beacons: dict[int, Beacon], env: Envir
     positions = {s.robot: s.position_m, **{j: b.position_m for j, b in beacons.items()}}
     radii = {j: b.radius_m for j, b in beacons.items()}
     neighbours = tuple(sorted(beacons))
-    obs = harness.observe(env, k, (s.robot,), positions, s.local, neighbours, radii)
+    obs = harness.observe(env, k, (s.robot,), positions, s.local, neighbours, radii, belief=s.belief)
     u = harness.plan(env, obs)
     return np.zeros(2) if u is None else u[0]
 
