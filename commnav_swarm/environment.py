@@ -114,6 +114,17 @@ class Environment:
         return Belief(0, self.disc, bilinear(self.channel.grid.axis_m, lambda: prior.maps_db[0]), prior, msg)
 
     @cached_property
+    def belief_map_db(self) -> np.ndarray:
+        """The map of :attr:`belief` over the grid [dB]: the fixed believed map, or the survey's learned map."""
+        return self.channel.believed_map_db() if self.prior_map is None else self.prior_map.maps_db[0]
+
+    @cached_property
+    def workspace_cells(self) -> np.ndarray:
+        """(n, n): the map cells whose centre lies inside the workspace (where map errors are measured)."""
+        pts = self.channel.grid.points_m
+        return np.hypot(pts[..., 0], pts[..., 1]) < self.scenario.workspace.radius_m
+
+    @cached_property
     def learned_beliefs(self) -> dict:
         """(version, step) → the Belief a map message gave, so a process builds each learned map once."""
         return {}

@@ -25,6 +25,7 @@ from commnav_swarm.messages import (
     Estimate,
     LinkBatch,
     LinkDecision,
+    MapEstimate,
     Message,
     NodeEvent,
     RobotReport,
@@ -53,6 +54,7 @@ class History:
     links: dict[str, np.ndarray]  # one row per decision: step, src, dst, kind, mean_snr_db, snr_db, delivered
     events: list[NodeEvent] = field(default_factory=list)
     rejected_recorded: dict[str, int] = field(default_factory=dict)  # reason → inputs the recorder filed as rejected
+    maps: list[MapEstimate] = field(default_factory=list)  # learned knowledge: the base's maps, by version
 
     @property
     def steps(self) -> int:
@@ -112,6 +114,7 @@ class HistoryBuilder:
         self.links: list[LinkDecision] = []
         self.events: list[NodeEvent] = []
         self.rejected_recorded: dict[str, int] = {}
+        self.maps: dict[int, MapEstimate] = {}
 
     def observe_rejected(self, reason: str) -> None:
         """Count one input the recorder filed under ``/_rejected`` (by its reason)."""
@@ -129,6 +132,8 @@ class HistoryBuilder:
             self.reports[(msg.step, msg.robot)] = msg
         elif isinstance(msg, NodeEvent):
             self.events.append(msg)
+        elif isinstance(msg, MapEstimate):
+            self.maps[msg.version] = msg
 
     def complete_steps(self) -> int:
         """How many steps 0..K−1 closed: ticks from 0 without a gap, the last one only if the world announced the
@@ -197,6 +202,7 @@ class HistoryBuilder:
             links=_link_arrays([d for d in self.links if d.step < K]),
             events=list(self.events),
             rejected_recorded=dict(self.rejected_recorded),
+            maps=[m for _, m in sorted(self.maps.items()) if m.step < max(K, 1)],
         )
 
 
@@ -253,6 +259,7 @@ def summary(h: History) -> dict[str, Any]:
     )
     searching = (~h.controlled & h.alive).sum(axis=0) if s.mode == "centralized" else np.zeros(h.robots, int)
     lost = sorted({int(e.node) for e in h.events if e.event == ROBOT_LOST and e.sender == WORLD and e.node.isdigit()})
+    map_rmse = [rmse for _, rmse in map_errors_db(h, every=False)]
     return {
         "scenario": s.name,
         "mode": s.mode,
@@ -281,10 +288,30 @@ def summary(h: History) -> dict[str, Any]:
             "holds_sweet_spot_ring": h.env.holds_sweet_spot_ring,
         },
         "packets": {"sent": int(h.links["delivered"].size), "delivered": int(h.links["delivered"].sum())},
+        "map_rmse_db_start": map_rmse[0],
+        "map_rmse_db": map_rmse[-1],
         "lost_robots": lost,
         "rejected": rejected_inputs(h.events, h.rejected_recorded),
         "history_sha256": h.digest(),
     }
+
+
+def believed_maps(h: History, every: bool = True) -> list[tuple[int, np.ndarray]]:
+    """(step, believed map (n, n) [dB]) of every map the base held: the run's fixed map at step 0, or the learned
+    map of the start and of every refit the base published (``every=False``: the first and the last only)."""
+    env = h.env
+    if env.prior_map is None or not h.maps:
+        return [(0, env.belief_map_db)]
+    from commnav_swarm.belief import learned_belief
+
+    chosen = h.maps if every or len(h.maps) < 3 else [h.maps[0], h.maps[-1]]
+    return [(m.step, env.belief_map_db if m.version == 0 else learned_belief(env, m).learned.maps_db[0]) for m in chosen]
+
+
+def map_errors_db(h: History, every: bool = True) -> list[tuple[int, float]]:
+    """(step, RMSE of the believed map against the true map over the workspace [dB]) for :func:`believed_maps`."""
+    env = h.env
+    return [(k, metrics.map_rmse_db(m, env.channel.true_map_db(), env.workspace_cells)) for k, m in believed_maps(h, every)]
 
 
 def rejected_inputs(events: list[NodeEvent], recorded: dict[str, int]) -> dict[str, dict[str, int]]:

@@ -13,6 +13,9 @@ target then; q_j[k+1] is where step k's move took the robot):
 * **estimation RMSE**: of the base's estimate x̂[k|k] against x[k] over the second half of the run.
 * **connected fraction** of robot j: the share of all K steps in which its uplink reached the base (a lost robot's
   steps after its loss count as not connected); over its live steps only: ``connected_fraction_alive``.
+* **map RMSE** [dB]: the root-mean-square difference between the map the base plans with and the true SNR map
+  (path loss, shadowing and the multipath at the cell centres) over the cells inside the workspace;
+  ``map_rmse_db_start`` for the map of step 0, ``map_rmse_db`` for the last one (the same unless the map is learned).
 * **clearance**: the smallest gap over the run between a robot's body and another robot, an obstacle, the
   workspace edge or the edge of the safe disc (negative: overlap).
 """
@@ -78,6 +81,12 @@ def connected_fractions(connected: np.ndarray, alive: np.ndarray) -> tuple[np.nd
     whole = hits / max(K, 1)
     alive_only = np.where(live > 0, hits / np.maximum(live, 1), np.nan)
     return whole, alive_only
+
+
+def map_rmse_db(believed_db: np.ndarray, true_db: np.ndarray, cells: np.ndarray) -> float:
+    """RMSE [dB] of a believed map against the true map over the boolean mask ``cells`` (the workspace)."""
+    diff = (np.asarray(believed_db, dtype=float) - np.asarray(true_db, dtype=float))[cells]
+    return float(np.sqrt(np.mean(diff * diff)))
 
 
 def min_clearance_m(

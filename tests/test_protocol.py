@@ -71,4 +71,4 @@ def test_the_access_rules_are_the_table_s_publications_and_subscriptions() -> No
 
 
 def test_history_codes_are_the_packet_table_order() -> None:
-    assert tuple(p.kind for p in PACKETS) == KINDS == ("meas", "info", "ctrl", "beacon")  # hashed: append only
+    assert tuple(p.kind for p in PACKETS) == KINDS == ("meas", "info", "ctrl", "beacon", "map")  # hashed: append only
