@@ -7,6 +7,9 @@ in-process run it came from are identical.
   filled end; dashed where it searched without a control) and the sweet-spot circle at the target's final position
   (the style of Figs. 3, 4, 7, 8);
 * ``snr_map.png`` — the true SNR map to the base beside the map the base believed, unsafe regions in black (Fig. 5);
+* ``maps.png`` — the true SNR map, the map the base believed at the start, the learned map at the end of the run and
+  its predicted σ (``channel.knowledge = "learned"``; the fixed believed map otherwise);
+* ``map_rmse.png`` — the believed map's RMSE against the true map over the workspace, against steps;
 * ``connectivity.png`` — per robot, uplink delivered/dropped over time and the running fraction connected;
 * ``tracking.png`` — target estimation error with its 2σ band, and each robot's distance to the sweet spot;
 * ``summary.json`` — the keys of ``commnav sim --json`` plus dropped packets per robot and link.
@@ -29,10 +32,10 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Circle
 
 from commnav_swarm import metrics
-from commnav_swarm.history import BASE_CODE, History, summary
+from commnav_swarm.history import BASE_CODE, History, believed_maps, map_errors_db, summary
 from commnav_swarm.model.linalg2 import largest_eigenvalue
 
-FIGURES = ("trajectories.png", "snr_map.png", "connectivity.png", "tracking.png")
+FIGURES = ("trajectories.png", "snr_map.png", "maps.png", "map_rmse.png", "connectivity.png", "tracking.png")
 DPI = 110
 
 
@@ -76,6 +79,8 @@ def write_report(source: Path | History, out_dir: Path) -> dict[str, Any]:
     for name, draw in (
         ("trajectories.png", plot_trajectories),
         ("snr_map.png", plot_snr_maps),
+        ("maps.png", plot_learned_maps),
+        ("map_rmse.png", plot_map_rmse),
         ("connectivity.png", plot_connectivity),
         ("tracking.png", plot_tracking),
     ):
@@ -186,7 +191,7 @@ def plot_snr_maps(h: History, title: str | None = None) -> plt.Figure:
     grid = ch.grid.axis_m
     extent = (grid[0] - ch.grid.resolution_m / 2, grid[-1] + ch.grid.resolution_m / 2) * 2
     fig, axes = plt.subplots(1, 2, figsize=(13, 5.8), constrained_layout=True)
-    maps = ((ch.true_map_db(), "true SNR map"), (ch.believed_map_db(), "map the base believes"))
+    maps = ((ch.true_map_db(), "true SNR map"), (env.belief_map_db, "map the base believes"))
     vmin, vmax = threshold - 20, max(float(np.nanmax(m)) for m, _ in maps)
     for ax, (snr, label) in zip(axes, maps, strict=True):
         inside = np.hypot(*np.meshgrid(grid, grid)) <= R
@@ -198,6 +203,58 @@ def plot_snr_maps(h: History, title: str | None = None) -> plt.Figure:
     cbar = fig.colorbar(image, ax=axes, shrink=0.85)
     cbar.set_label("SNR to the base (dB)")
     fig.suptitle(title or f"{env.scenario.name}: black = SNR ≤ γ_t = {threshold:g} dB (packets dropped)")
+    return fig
+
+
+def plot_learned_maps(h: History, title: str | None = None) -> plt.Figure:
+    """True map, believed map at the start, learned map at the end and its kriging σ, side by side (one colour
+    scale for the three maps; σ on its own)."""
+    env = h.env
+    ch = env.channel
+    threshold = env.scenario.channel.base_threshold_db
+    grid = ch.grid.axis_m
+    extent = (grid[0] - ch.grid.resolution_m / 2, grid[-1] + ch.grid.resolution_m / 2) * 2
+    inside = env.workspace_cells
+    maps = believed_maps(h, every=False)
+    panels = [(ch.true_map_db(), "true SNR map"), (maps[0][1], "believed at the start")]
+    sigma = None
+    if env.prior_map is not None:
+        from commnav_swarm.belief import learned_belief
+
+        last = h.maps[-1] if h.maps else None
+        model = env.prior_map if last is None or last.version == 0 else learned_belief(env, last).learned
+        mean, sigma = model.maps_db
+        panels.append((mean, f"learned, step {last.step if last else 0} (version {last.version if last else 0})"))
+    fig, axes = plt.subplots(1, len(panels) + (sigma is not None), figsize=(5.2 * (len(panels) + 1), 5),
+                             constrained_layout=True, squeeze=False)  # fmt: skip
+    vmin, vmax = threshold - 20, max(float(np.nanmax(m[inside])) for m, _ in panels)
+    for ax, (snr, label) in zip(axes[0], panels, strict=False):
+        image = ax.imshow(np.ma.masked_where(~inside, snr), origin="lower", extent=extent, cmap="viridis",
+                          vmin=vmin, vmax=vmax)  # fmt: skip
+        draw_world(ax, h, label)
+    fig.colorbar(image, ax=axes[0, : len(panels)].tolist(), shrink=0.8).set_label("SNR to the base (dB)")
+    if sigma is not None:
+        ax = axes[0, -1]
+        shown = ax.imshow(np.ma.masked_where(~inside, sigma), origin="lower", extent=extent, cmap="magma")
+        draw_world(ax, h, "predicted σ of the learned map")
+        fig.colorbar(shown, ax=ax, shrink=0.8).set_label("σ (dB)")
+    fig.suptitle(title or f"{env.scenario.name}: channel.knowledge = {env.scenario.channel.knowledge}")
+    return fig
+
+
+def plot_map_rmse(h: History, title: str | None = None) -> plt.Figure:
+    """The believed map's RMSE against the true map over the workspace [dB], at every map the base held."""
+    errors = map_errors_db(h)
+    fig, ax = plt.subplots(figsize=(8, 3.8), constrained_layout=True)
+    steps = [k for k, _ in errors] + [h.steps]
+    values = [e for _, e in errors]
+    ax.step(steps, values + values[-1:], where="post", color="tab:blue", lw=1.6)
+    ax.plot([k for k, _ in errors], values, "o", color="tab:blue")
+    ax.set_xlabel("step")
+    ax.set_ylabel("map RMSE vs the true map (dB)")
+    ax.set_ylim(0, max(values) * 1.15 + 0.1)
+    ax.grid(alpha=0.3)
+    ax.set_title(title or f"{h.env.scenario.name}: map error ({h.env.scenario.channel.knowledge} knowledge)")
     return fig
 
 
