@@ -63,7 +63,9 @@ def bilinear(axis_m: np.ndarray, map_db: Callable[[], np.ndarray]) -> Callable[[
             from scipy.interpolate import RegularGridInterpolator
 
             held.append(
-                RegularGridInterpolator((axis_m, axis_m), map_db(), method="linear", bounds_error=False, fill_value=None)
+                RegularGridInterpolator(
+                    (axis_m, axis_m), map_db(), method="linear", bounds_error=False, fill_value=None
+                )
             )
         pts = np.atleast_2d(np.asarray(points_m, dtype=float))
         return held[0](np.clip(pts[:, ::-1], axis_m[0], axis_m[-1]))  # the map is indexed [y, x]

@@ -24,8 +24,8 @@ from commnav_swarm import scenario as scenario_mod
 from commnav_swarm.control.registry import Controller, boundary_of, load_controller
 from commnav_swarm.model import learning
 from commnav_swarm.model.channel import ChannelModel, ChannelParams
-from commnav_swarm.model.learning import LearnedMap
 from commnav_swarm.model.filter import InfoState
+from commnav_swarm.model.learning import LearnedMap
 from commnav_swarm.model.navigation import NavWorld
 from commnav_swarm.model.sensing import SensingParams
 from commnav_swarm.model.target import TargetMotion, scripted_position

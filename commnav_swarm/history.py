@@ -305,13 +305,17 @@ def believed_maps(h: History, every: bool = True) -> list[tuple[int, np.ndarray]
     from commnav_swarm.belief import learned_belief
 
     chosen = h.maps if every or len(h.maps) < 3 else [h.maps[0], h.maps[-1]]
-    return [(m.step, env.belief_map_db if m.version == 0 else learned_belief(env, m).learned.maps_db[0]) for m in chosen]
+    return [
+        (m.step, env.belief_map_db if m.version == 0 else learned_belief(env, m).learned.maps_db[0]) for m in chosen
+    ]
 
 
 def map_errors_db(h: History, every: bool = True) -> list[tuple[int, float]]:
     """(step, RMSE of the believed map against the true map over the workspace [dB]) for :func:`believed_maps`."""
     env = h.env
-    return [(k, metrics.map_rmse_db(m, env.channel.true_map_db(), env.workspace_cells)) for k, m in believed_maps(h, every)]
+    return [
+        (k, metrics.map_rmse_db(m, env.channel.true_map_db(), env.workspace_cells)) for k, m in believed_maps(h, every)
+    ]
 
 
 def rejected_inputs(events: list[NodeEvent], recorded: dict[str, int]) -> dict[str, dict[str, int]]:
