@@ -78,10 +78,13 @@ class Environment:
         def find(alternatives: list[tuple[np.ndarray, np.ndarray]]) -> SafeDisc:
             return disc_in(s, channel, safe, alternatives)
 
+        # A learned map is the base's belief, not the scenario: when it does not confirm that the ring fits, the base
+        # plans with a disc that cuts it (reported in the summary) until a refit finds one that holds it.
+        cut_ok = s.navigation.partial_ring_ok or prior_map is not None
         try:
-            disc = find([with_ring, path_only] if s.navigation.partial_ring_ok else [with_ring])
+            disc = find([with_ring, path_only] if cut_ok else [with_ring])
         except NoSafeDiscError as exc:
-            if s.navigation.partial_ring_ok:
+            if cut_ok:
                 raise ScenarioError(str(exc)) from None
             try:
                 best = find([path_only])
@@ -220,7 +223,8 @@ class Environment:
                 f"target.trajectory leaves the safe disc (centre {self.disc.center_m}, radius "
                 f"{self.disc.radius_m:.1f} m) at x = ({x[0]:.1f}, {x[1]:.1f}) m"
             )
-        if not self.scenario.navigation.partial_ring_ok and not self.holds_sweet_spot_ring:
+        cut_ok = self.scenario.navigation.partial_ring_ok or self.prior_map is not None
+        if not cut_ok and not self.holds_sweet_spot_ring:
             raise ScenarioError(
                 f"the sweet-spot ring ({ring_radius_m(self.scenario):g} m around the target's path) leaves the safe "
                 f"disc (centre {self.disc.center_m}, radius {self.disc.radius_m:.1f} m); set "
@@ -261,11 +265,10 @@ def disc_in(
 
 
 def find_disc(env: Environment, safe: np.ndarray, required: tuple) -> SafeDisc:
-    """A learned map's disc: the largest one in ``safe`` holding every robot and the ring (or, with
-    navigation.partial_ring_ok, the path alone); raises NoSafeDiscError."""
-    with_ring, path_only = required
-    alternatives = [with_ring, path_only] if env.scenario.navigation.partial_ring_ok else [with_ring]
-    return disc_in(env.scenario, env.channel, safe, alternatives)
+    """A learned map's disc: the largest one in ``safe`` holding every robot and the ring, else every robot and the
+    target's path (a learned map need not confirm the ring, see :meth:`Environment.build`); raises
+    NoSafeDiscError."""
+    return disc_in(env.scenario, env.channel, safe, list(required))
 
 
 def survey_bank_of(s: Scenario, channel: ChannelModel) -> learning.SampleBank:

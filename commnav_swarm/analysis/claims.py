@@ -23,6 +23,12 @@ luck cancels and only the difference the claim is about remains.
   significantly less on at least one metric and significantly more on none; "disagrees": significantly more on at
   least one and less on none; "partly" otherwise. Judged under each multipath model; connectivity is reported
   beside it.
+* Extension "learned map" (beyond the paper, issue of learned knowledge): a map learned by the base from a small
+  site survey (at most ``SMALL_SURVEY_SHARE`` of the map cells) and the packets keeps the robots as connected and
+  tracks as well as the reference map (the exact map where one can be planned with, else the map of the mean SNR the
+  paper's base is given). Parts: the paired difference learned − reference of the mean connected fraction is not
+  significantly below 0, that of the estimation RMSE is not significantly above 0, and every run could start (its
+  survey's map admitted a safe disc).
 """
 
 from __future__ import annotations
@@ -33,6 +39,8 @@ from typing import Any
 
 from commnav_swarm.analysis.sweep import mean_ci95
 
+SMALL_SURVEY_SHARE = 0.05
+"""The extension's "small" site survey: at most this share of the map cells inside the workspace."""
 CONSIDERABLE_LOSS = 0.05
 """Fig. 6's "considerable" loss of connectivity at K = 0, as a share of the time."""
 
@@ -235,4 +243,62 @@ def robustness_claim(
         "runs": len(dec_noisy),
         "multipath": model,
         "measured": measured,
+    }
+
+
+def map_rmse(s: dict[str, Any]) -> float:
+    return float(s["map_rmse_db"]) if s.get("map_rmse_db") is not None else math.nan
+
+
+def learning_claim(
+    preset: str,
+    reference_name: str,
+    reference: Summaries,
+    by_prior: dict[str, Summaries],
+    cells: int,
+    not_started: dict[str, int] | None = None,
+) -> dict[str, Any]:
+    """The extension's claim (module docstring), judged at the largest survey that is still "small";
+    ``not_started``: survey size → runs whose learned map admitted no safe disc (they could not start, and count
+    against the claim: a third part, every run starts)."""
+    small = [p for p in by_prior if int(p) <= SMALL_SURVEY_SHARE * cells]
+    judged_at = max(small, key=int) if small else min(by_prior, key=int)
+    learned = by_prior[judged_at]
+    failed = (not_started or {}).get(judged_at, 0)
+    conn = paired(reference, learned, connected)
+    err = paired(reference, learned, rmse)
+    parts = [not below_zero(conn), not above_zero(err), failed == 0]
+    return {
+        "figure": "ext. learned map",
+        "claim": f"beyond the paper ({preset}): a map learned from a small site survey (≤ {100 * SMALL_SURVEY_SHARE:g} "
+        "% of the map cells) and the packets keeps the robots as connected and tracks as well as the "
+        f"{reference_name} map",
+        "verdict": verdict(parts) if learned and reference else "disagrees",
+        "runs": len(learned) + failed,
+        "not_started": failed,
+        "preset": preset,
+        "reference": reference_name,
+        "survey_samples": int(judged_at),
+        "survey_share_of_cells": int(judged_at) / cells,
+        "measured": {
+            "connected_fraction_reference": interval([connected(s) for s in reference]),
+            "connected_fraction_learned": interval([connected(s) for s in learned]),
+            "connected_learned_minus_reference": conn,
+            "rmse_m_reference": interval([rmse(s) for s in reference]),
+            "rmse_m_learned": interval([rmse(s) for s in learned]),
+            "rmse_learned_minus_reference_m": err,
+            "convergence_step_reference": interval([convergence(s) for s in reference]),
+            "convergence_step_learned": interval([convergence(s) for s in learned]),
+            "map_rmse_db_reference": interval([map_rmse(s) for s in reference]),
+            "by_survey": {
+                p: {
+                    "connected_fraction": interval([connected(s) for s in runs]),
+                    "rmse_m": interval([rmse(s) for s in runs]),
+                    "convergence_step": interval([convergence(s) for s in runs]),
+                    "map_rmse_db_start": interval([float(s["map_rmse_db_start"]) for s in runs]),
+                    "map_rmse_db": interval([map_rmse(s) for s in runs]),
+                }
+                for p, runs in sorted(by_prior.items(), key=lambda kv: int(kv[0]))
+            },
+        },
     }

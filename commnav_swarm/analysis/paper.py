@@ -2,7 +2,8 @@
 
 Figures 3, 4, 7 and 8 are single runs of their presets (trajectories); Fig. 5 is the true and believed SNR maps of
 the Fig. 4 run; Figs. 6 and 9 are Monte Carlo sweeps over the Rician K-factor of the noisy-map presets (fig4:
-centralized, fig8: decentralized), ``runs`` seeds per value. ``DIR/README.md`` puts each claim of the paper beside
+centralized, fig8: decentralized), ``runs`` seeds per value. Beyond the paper, ``ext_learning.png`` measures the
+learned map (:func:`learning_extension`). ``DIR/README.md`` puts each claim of the paper beside
 the numbers measured here and says plainly where the emulation disagrees.
 """
 
@@ -24,6 +25,10 @@ from commnav_swarm.history import History
 from commnav_swarm.runs import prepare
 
 K_VALUES = ("0", "1", "2", "4", "8", "16")
+KNOWLEDGE = ("no_multipath", "exact")
+"""The fixed maps the learned one is measured against (``channel.knowledge``)."""
+SURVEY_SAMPLES = ("25", "100", "400", "2000")
+"""``channel.learning.prior_samples`` of the extension: 0.06 % to 4.4 % of the presets' 45 239 workspace cells."""
 
 
 def run_figure(preset: str, steps: int | None) -> History:
@@ -109,9 +114,118 @@ def make_paper(
         ),
         claims.k_claim("9", "decentralized", by_k["fig9"], considerable=False),
     ]
+    found += learning_extension(out, runs, steps, progress, executor, jobs)
     (out / "claims.json").write_text(json.dumps(found, indent=2))
     (out / "README.md").write_text(_readme(found, runs, steps))
     return found
+
+
+def learning_extension(
+    out: Path,
+    runs: int,
+    steps: int | None,
+    progress: Callable[[str, int, int, Point | None], None],
+    executor: Executor | None,
+    jobs: int | None,
+) -> list[dict[str, Any]]:
+    """Beyond the paper: what a learned map buys (``ext_learning.png``, ``ext_learning.csv``, one claim per
+    preset). fig4 and fig8 with ``channel.knowledge`` = no_multipath and exact, and learned × the site-survey sizes
+    of :data:`SURVEY_SAMPLES`, on the same paired seeds. A knowledge that cannot start a run (the exact map of these
+    presets samples the multipath at the cell centres, and its fades leave no safe disc) is reported, not hidden."""
+    found = []
+    results: dict[str, dict[str, Any]] = {}
+    for preset in ("fig4", "fig8"):
+        name = f"ext_{preset}_knowledge"
+        spec = SweepSpec(preset, (("channel.knowledge", KNOWLEDGE),), runs, base_seed=0, steps=steps)
+        fixed = run_sweep(spec, out / "runs" / name, jobs, lambda d, t, p, n=name: progress(n, d, t, p), executor)
+        name = f"ext_{preset}_learned"
+        spec = SweepSpec(
+            preset,
+            (("channel.learning.prior_samples", SURVEY_SAMPLES),),
+            runs,
+            0,
+            steps,
+            ("channel.knowledge=learned",),
+        )
+        learned = run_sweep(spec, out / "runs" / name, jobs, lambda d, t, p, n=name: progress(n, d, t, p), executor)
+        unplannable = [f for f in learned.failures if f["error"].startswith("ScenarioError")]
+        if len(unplannable) < len(learned.failures):  # anything but a map that admits no safe disc is a fault
+            raise RuntimeError(f"{name}: {len(learned.failures)} runs failed, e.g. {learned.failures[0]['error']}")
+        by_knowledge = {
+            k: [s for p, s in fixed.summaries if dict(p.values)["channel.knowledge"] == k] for k in KNOWLEDGE
+        }
+        failed = {f["channel.knowledge"]: f["error"] for f in fixed.failures}
+        by_prior = {
+            n: [s for p, s in learned.summaries if dict(p.values)["channel.learning.prior_samples"] == n]
+            for n in SURVEY_SAMPLES
+        }
+        reference = "exact" if len(by_knowledge["exact"]) == runs else "no_multipath"
+        _, env = prepare(preset, [])
+        not_started = {n: sum(f["channel.learning.prior_samples"] == n for f in unplannable) for n in SURVEY_SAMPLES}
+        claim = claims.learning_claim(
+            preset, reference, by_knowledge[reference], by_prior, int(env.workspace_cells.sum()), not_started
+        )
+        claim["not_runnable"] = {k: failed[k] for k in KNOWLEDGE if k in failed and not by_knowledge[k]}
+        found.append(claim)
+        results[preset] = {"fixed": by_knowledge, "learned": by_prior}
+    _plot_learning(results, out / "ext_learning.png", runs)
+    _learning_csv(results, out / "ext_learning.csv")
+    return found
+
+
+def _learning_csv(results: dict[str, dict[str, Any]], path: Path) -> None:
+    import csv
+
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["preset", "knowledge", "prior_samples", "seed", "connected_fraction", "rmse_m", "convergence_step",
+                    "map_rmse_db_start", "map_rmse_db"])  # fmt: skip
+        for preset, r in results.items():
+            arms = [(k, "", runs) for k, runs in r["fixed"].items()] + [
+                ("learned", n, v) for n, v in r["learned"].items()
+            ]
+            for knowledge, n, runs in arms:
+                for s in runs:
+                    row = [preset, knowledge, n, s["seed"], claims.connected(s), s["rmse_m"], s["convergence_step"]]
+                    w.writerow([*row, s["map_rmse_db_start"], s["map_rmse_db"]])
+
+
+def _plot_learning(results: dict[str, dict[str, Any]], path: Path, runs: int) -> None:
+    """Per preset (rows): mean connected fraction, estimation RMSE and map RMSE (start and end of the run) against
+    the site-survey size of the learned map, with 95 % intervals; the fixed maps as horizontal bands."""
+    import matplotlib.pyplot as plt
+
+    metrics_ = (
+        ("time connected (%)", lambda s: 100 * claims.connected(s)),
+        ("target RMSE (m)", claims.rmse),
+        ("map RMSE vs the true map (dB)", claims.map_rmse),
+    )
+    fig, axes = plt.subplots(len(results), 3, figsize=(15, 4.2 * len(results)), squeeze=False, constrained_layout=True)
+    colors = {"no_multipath": "tab:orange", "exact": "tab:green"}
+    for row, (preset, r) in enumerate(results.items()):
+        xs = [int(n) for n in r["learned"]]
+        for col, (label, metric) in enumerate(metrics_):
+            ax = axes[row, col]
+            stats = [mean_ci95([metric(s) for s in r["learned"][n]]) for n in r["learned"]]
+            ax.errorbar(xs, [m for m, _ in stats], yerr=[h for _, h in stats], marker="o", capsize=3,
+                        label="learned (end of run)")  # fmt: skip
+            if col == 2:
+                start = [mean_ci95([float(s["map_rmse_db_start"]) for s in r["learned"][n]]) for n in r["learned"]]
+                ax.errorbar(xs, [m for m, _ in start], yerr=[h for _, h in start], marker="s", capsize=3, ls="--",
+                            label="learned (survey only)")  # fmt: skip
+            for k, summaries in r["fixed"].items():
+                if summaries:
+                    m, h = mean_ci95([metric(s) for s in summaries])
+                    ax.axhspan(m - h, m + h, color=colors[k], alpha=0.2)
+                    ax.axhline(m, color=colors[k], label=f"{k} map")
+            ax.set_xscale("log")
+            ax.set_xlabel("site-survey samples (channel.learning.prior_samples)")
+            ax.set_ylabel(label)
+            ax.set_title(f"{preset}: {label}", fontsize=10)
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7)
+    fig.suptitle(f"Extension beyond the paper: what a learned SNR map buys ({runs} paired seeds per point)")
+    _save(fig, path)
 
 
 def map_mismatch_share(preset: str, seed: int) -> float:
@@ -191,6 +305,21 @@ def _measured_text(c: dict[str, Any]) -> str:
             f"{_number(m['believed_safe_cells_really_unsafe_share'], ' %', 100, 1)} of the believed-safe cells "
             "in the disc are unsafe in truth"
         )
+    if fig == "ext. learned map":
+        by = m["by_survey"][str(c["survey_samples"])]
+        return (
+            f"**extension, not in the paper** — survey of {c['survey_samples']} samples "
+            f"({100 * c['survey_share_of_cells']:.1f} % of the cells; {c['not_started']} of {c['runs']} runs found no "
+            "safe disc in the survey's map): connected "
+            f"{_number(m['connected_fraction_learned'], ' %', 100, 1)} vs {c['reference']} "
+            f"{_number(m['connected_fraction_reference'], ' %', 100, 1)} (paired "
+            f"{_number(m['connected_learned_minus_reference'], ' %', 100, 1)}); RMSE "
+            f"{_number(m['rmse_m_learned'], ' m', digits=3)} vs {_number(m['rmse_m_reference'], ' m', digits=3)}; "
+            f"convergence step {_number(m['convergence_step_learned'], digits=1)} vs "
+            f"{_number(m['convergence_step_reference'], digits=1)}; map RMSE {_number(by['map_rmse_db_start'], ' dB')}"
+            f" → {_number(by['map_rmse_db'], ' dB')} (reference {_number(m['map_rmse_db_reference'], ' dB')})"
+            + "".join(f"; {k} not runnable: {e}" for k, e in c.get("not_runnable", {}).items())
+        )
     if fig in ("6", "9"):
         by_k = " · ".join(f"K={k}: {_number(iv, ' %', 100, 1)}" for k, iv in m["connected_fraction_by_k"].items())
         gain = next(v for k, v in m.items() if k.startswith("connected_gain"))
@@ -229,10 +358,15 @@ def _readme(found: list[dict[str, Any]], runs: int, steps: int | None) -> str:
     ]
     for c in found:
         verdict = c["verdict"] if c["verdict"] == "agrees" else f"**{c['verdict']}**"
-        lines.append(f"| Fig. {c['figure']} | {c['claim']} | {_measured_text(c)} | {verdict} |")
+        where = "Ext." if c["figure"].startswith("ext") else f"Fig. {c['figure']}"
+        lines.append(f"| {where} | {c['claim']} | {_measured_text(c)} | {verdict} |")
     lines += [
         "",
         "Figures: `fig3.png` … `fig9.png`; sweep data `fig6.csv`, `fig9.csv`; every run under `runs/`.",
+        "",
+        "The rows marked *Ext.* are beyond the paper: `ext_learning.png` / `ext_learning.csv` measure what a map the "
+        'base learns (site survey, then every packet; `channel.knowledge = "learned"`) buys against the fixed '
+        "maps.",
         "",
     ]
     return "\n".join(lines)

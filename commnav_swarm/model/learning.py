@@ -47,6 +47,7 @@ MIN_SHADOW_SAMPLES = 3
 VARIOGRAM_POINTS = 800
 """At most this many aggregated samples enter the empirical variogram (≈ 320 000 pairs)."""
 VARIOGRAM_BINS = 20
+MIN_PAIRS_PER_BIN = 30
 VARIOGRAM_MAX_LAG_M = 20.0
 """The empirical variogram's bins span lags up to this (or half the largest pair distance, if shorter): 1 m bins
 resolve decorrelation distances of a few metres (3.09 m indoors); beyond ~20 m the trend explains the rest."""
@@ -171,10 +172,14 @@ def fit_variogram(
     """τ² + σ²(1 − exp(−h/d_c)) fitted to an empirical variogram by least squares with Cressie's weights
     N(h)/γ(h)² (``scipy.optimize.least_squares``, bounded: τ², σ² in [0, 4 var], d_c in [min_range, max_range]).
 
-    ``min_range_m`` is the variogram's lag resolution: a shorter correlation cannot be told from the nugget by
-    these data, so it is not fitted. With too few bins for three parameters the residual variance is all nugget.
+    ``min_range_m`` is the variogram's lag resolution: a correlation that decays within it cannot be told from the
+    nugget by these data, so a fit that ends at that bound is all nugget. Bins with fewer than
+    :data:`MIN_PAIRS_PER_BIN` pairs are left out (the usual rule of thumb for a usable lag); with fewer than three
+    bins left the residual variance is all nugget.
     """
     v = max(float(variance_db2), 1e-6)
+    usable = np.asarray(pairs) >= MIN_PAIRS_PER_BIN
+    lags_m, semivariance_db2, pairs = lags_m[usable], semivariance_db2[usable], np.asarray(pairs)[usable]
     if len(lags_m) < 3:
         return Covariance(0.0, min_range_m, v)
     from scipy.optimize import least_squares
@@ -189,6 +194,8 @@ def fit_variogram(
     x0 = np.array([0.5 * v, 0.5 * v, float(np.clip(0.25 * max_range_m, min_range_m, max_range_m))])
     sol = least_squares(residual, x0, bounds=([0.0, 0.0, min_range_m], [4 * v, 4 * v, max_range_m]))
     nugget, sill, rng = (float(a) for a in sol.x)
+    if rng <= min_range_m * (1.0 + 1e-3):  # decays within one lag bin: indistinguishable from the nugget
+        return Covariance(0.0, min_range_m, nugget + sill)
     return Covariance(sill, rng, nugget)
 
 
