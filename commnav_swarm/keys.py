@@ -12,6 +12,7 @@ from commnav_swarm.messages import (
     Inbox,
     LinkBatch,
     LocalEstimate,
+    MapEstimate,
     Message,
     Outbox,
     RejectedMessage,
@@ -154,6 +155,8 @@ class Keys:
                 return "unknown_kind", f"link decisions of kind {unknown[0]!r}"
         elif isinstance(msg, RobotReport) and str(msg.robot) != msg.sender:
             return "sender_mismatch", f"report of robot {msg.robot} from {msg.sender!r}"
+        elif isinstance(msg, MapEstimate):
+            return _map_error(msg)
         return None
 
     @staticmethod
@@ -176,6 +179,8 @@ class Keys:
             return "sender_mismatch", f"robot {getattr(inner, 'robot', '?')} in a {spec.kind} packet of {owner}"
         if isinstance(inner, LocalEstimate) and not _positive_definite(inner.Y):
             return "invalid", "an information matrix Y that is not symmetric positive definite"
+        if isinstance(inner, MapEstimate) and _map_error(inner) is not None:
+            return _map_error(inner)
         return _robots_in_range([peer], robots)
 
     def relative(self, key: str) -> str:
@@ -210,6 +215,17 @@ def _robot_fields(msg: Message) -> list[str]:
     for name in ("neighbours", "connected", "robots"):
         ids.extend(getattr(msg, name, ()))
     return [str(j) for j in ids if j is not None]
+
+
+def _map_error(msg: MapEstimate) -> tuple[str, str] | None:
+    """A map message whose sample columns differ in length cannot be predicted from."""
+    lengths = {len(msg.samples_m), len(msg.residual_db), len(msg.counts)}
+    if len(lengths) > 1:
+        return (
+            "invalid",
+            f"a map with {len(msg.samples_m)} samples, {len(msg.residual_db)} residuals, {len(msg.counts)} counts",
+        )
+    return None
 
 
 def _positive_definite(Y: tuple[tuple[float, float], tuple[float, float]]) -> bool:
