@@ -17,21 +17,27 @@ import numpy as np
 
 from commnav_swarm import metrics
 from commnav_swarm.environment import Environment
-from commnav_swarm.keys import BASE, RECORDER, WORLD, node_robot
+from commnav_swarm.keys import RECORDER, WORLD
 from commnav_swarm.messages import (
+    LATE,
     ROBOT_LOST,
     RUN_COMPLETE,
     STOPPED,
+    TIMING,
     Estimate,
+    Inbox,
     LinkBatch,
     LinkDecision,
     MapEstimate,
+    Measurement,
     Message,
     NodeEvent,
+    Outbox,
     RobotReport,
     Tick,
 )
 from commnav_swarm.model.channel import BASE_NODE as BASE_CODE
+from commnav_swarm.packet import node_code
 from commnav_swarm.protocol.packets import KINDS, UPLINK_KINDS
 
 
@@ -55,6 +61,11 @@ class History:
     events: list[NodeEvent] = field(default_factory=list)
     rejected_recorded: dict[str, int] = field(default_factory=dict)  # reason → inputs the recorder filed as rejected
     maps: list[MapEstimate] = field(default_factory=list)  # learned knowledge: the base's maps, by version
+    realtime: bool = False  # the ticks carried the wall clock (the real-time clock ran the run)
+    # Noise receiver: per measurement that reached the base noisy, the SNR it was received at and z_rx − z_sent.
+    comm_noise_snr_db: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    comm_noise_error_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    envelopes: int = 0  # outboxes, inboxes and reports of the complete steps: the messages with a step deadline
 
     @property
     def steps(self) -> int:
@@ -92,6 +103,20 @@ class History:
             h.update(arr.tobytes())
         return h.hexdigest()
 
+    def late_envelopes(self) -> int:
+        """How many envelopes arrived after their step's deadline, from the nodes' ``late`` events and the world's
+        ``timing`` events (the lockstep clock has no deadlines: its ``late`` events are plain text and not counted)."""
+        late = 0
+        for e in self.events:
+            if e.event not in (LATE, TIMING) or e.sender != e.node:
+                continue
+            try:
+                detail = json.loads(e.detail)
+                late += len(detail["lateness_s" if e.event == LATE else "late_reports_s"])
+            except (ValueError, TypeError, KeyError):
+                continue  # not a real-time lateness record
+        return late
+
     def uplink_delivered(self) -> np.ndarray:
         """(K, N): robot j's uplink reached the base at step k."""
         out = np.zeros((self.steps, self.robots), dtype=bool)
@@ -115,6 +140,9 @@ class HistoryBuilder:
         self.events: list[NodeEvent] = []
         self.rejected_recorded: dict[str, int] = {}
         self.maps: dict[int, MapEstimate] = {}
+        self.envelopes: dict[int, int] = {}  # step → outboxes, inboxes and reports seen
+        self.sent_z: dict[tuple[int, int], tuple[float, float]] = {}  # (step, robot) → z_j as the robot sent it
+        self.noisy_z: dict[tuple[int, int], tuple[tuple[float, float], float]] = {}  # … as received, and its SNR
 
     def observe_rejected(self, reason: str) -> None:
         """Count one input the recorder filed under ``/_rejected`` (by its reason)."""
@@ -134,6 +162,16 @@ class HistoryBuilder:
             self.events.append(msg)
         elif isinstance(msg, MapEstimate):
             self.maps[msg.version] = msg
+        if isinstance(msg, Outbox | Inbox | RobotReport):
+            self.envelopes[msg.step] = self.envelopes.get(msg.step, 0) + 1
+        if isinstance(msg, Outbox | Inbox):
+            for a in msg.packets:
+                if not isinstance(a.msg, Measurement):
+                    continue
+                if isinstance(msg, Outbox):
+                    self.sent_z[(msg.step, a.msg.robot)] = a.msg.z_m
+                elif a.snr_db is not None and self.env.channel.receiver.noise_variance_m2(a.snr_db) > 0.0:
+                    self.noisy_z[(msg.step, a.msg.robot)] = (a.msg.z_m, a.snr_db)
 
     def complete_steps(self) -> int:
         """How many steps 0..K−1 closed: ticks from 0 without a gap, the last one only if the world announced the
@@ -203,12 +241,21 @@ class HistoryBuilder:
             events=list(self.events),
             rejected_recorded=dict(self.rejected_recorded),
             maps=[m for _, m in sorted(self.maps.items()) if m.step < max(K, 1)],
+            realtime=any(t.wall_time_s is not None for t in self.ticks.values()),
+            envelopes=sum(n for k, n in self.envelopes.items() if k < K),
+            **self._comm_noise(K),
         )
 
-
-def _node_code(node: str) -> int:
-    robot = node_robot(node)
-    return BASE_CODE if node == BASE or robot is None else robot
+    def _comm_noise(self, K: int) -> dict[str, np.ndarray]:
+        pairs = [
+            (snr, np.subtract(z, self.sent_z[key]))
+            for key, (z, snr) in sorted(self.noisy_z.items())
+            if key[0] < K and key in self.sent_z
+        ]
+        return {
+            "comm_noise_snr_db": np.array([p[0] for p in pairs], dtype=float),
+            "comm_noise_error_m": np.array([p[1] for p in pairs], dtype=float).reshape(-1, 2),
+        }
 
 
 def _link_arrays(decisions: list[LinkDecision]) -> dict[str, np.ndarray]:
@@ -216,8 +263,8 @@ def _link_arrays(decisions: list[LinkDecision]) -> dict[str, np.ndarray]:
         (
             d.step,
             KINDS.index(d.kind),
-            _node_code(d.src),
-            _node_code(d.dst),
+            node_code(d.src),
+            node_code(d.dst),
             d.mean_snr_db,
             d.snr_db,
             d.delivered,
@@ -290,6 +337,7 @@ def summary(h: History) -> dict[str, Any]:
         "packets": {"sent": int(h.links["delivered"].size), "delivered": int(h.links["delivered"].sum())},
         "map_rmse_db_start": map_rmse[0],
         "map_rmse_db": map_rmse[-1],
+        "late_fraction": metrics.late_fraction(h.late_envelopes(), h.envelopes) if h.realtime else None,
         "lost_robots": lost,
         "rejected": rejected_inputs(h.events, h.rejected_recorded),
         "history_sha256": h.digest(),

@@ -37,6 +37,7 @@ class Purpose(IntEnum):
     SHADOWING_FIELD = 5
     MULTIPATH_FIELD = 6
     MULTIPATH_WAVES = 7
+    COMM_NOISE = 8
     SITE_SURVEY = 16  # the learned map's a-priori measurement positions
     SITE_SURVEY_FADING = 17  # their per-packet fading draws
 
