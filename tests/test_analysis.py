@@ -122,8 +122,12 @@ def test_paper_judges_every_claim_on_paired_seeds(tmp_path: Path) -> None:
     proc = commnav("paper", "--out", str(tmp_path), "--runs", "2", "--steps", "40")
     assert proc.returncode == 0, proc.stderr[-2000:]
     found = json.loads((tmp_path / "claims.json").read_text())
-    assert {c["figure"] for c in found} == {str(n) for n in range(3, 10)}
+    assert {c["figure"] for c in found} == {str(n) for n in range(3, 10)} | {"ext. learned map"}
     assert all(c["verdict"] in ("agrees", "partly", "disagrees") and c["runs"] == 2 and c["claim"] for c in found)
+    extension = [c for c in found if c["figure"] == "ext. learned map"]
+    assert sorted(c["preset"] for c in extension) == ["fig4", "fig8"]
+    assert all(c["claim"].startswith("beyond the paper") and c["survey_share_of_cells"] <= 0.05 for c in extension)
+    assert (tmp_path / "ext_learning.png").stat().st_size > 0
     fig8 = [c for c in found if c["figure"] == "8"]
     assert sorted(c["multipath"] for c in fig8) == ["per_packet", "static_field", "sum_of_sinusoids"]
     for c in fig8:  # judged by degradation, paired by seed, in both modes
@@ -132,6 +136,7 @@ def test_paper_judges_every_claim_on_paired_seeds(tmp_path: Path) -> None:
             assert d["centralized_degradation"]["n"] == d["decentralized_degradation"]["n"] == 2
     readme = (tmp_path / "README.md").read_text()
     assert all(f"| Fig. {n} |" in readme for n in range(3, 10))
+    assert readme.count("| Ext. |") == 2 and "not in the paper" in readme
     assert len(list((tmp_path / "runs" / "fig3" / "runs").glob("*.json"))) == 2  # resumable experiments
 
 
