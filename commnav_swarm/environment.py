@@ -113,7 +113,7 @@ class Environment:
         if self.prior_map is None:
             return Belief(0, self.disc, self.channel.believed_snr_bilinear_db)
         prior = self.prior_map
-        msg = map_message(0, 0, prior, self.disc, len(prior.counts) and int(prior.counts.sum()))
+        msg = map_message(0, 0, prior, self.disc, int(prior.counts.sum()))
         return Belief(0, self.disc, bilinear(self.channel.grid.axis_m, lambda: prior.maps_db[0]), prior, msg)
 
     @cached_property

@@ -113,7 +113,7 @@ class Learning(_Struct, kw_only=True):
     # "safe with 84 % probability" where the map is uncertain; 0 plans with the predicted mean alone.
     confidence: Annotated[float, msgspec.Meta(ge=0.0, le=10.0)] = 1.0
     # Bound on the aggregated samples the prediction (and each map message) carries: more are merged into coarser
-    # cells. 1024 samples make a map message of ~60 kB.
+    # cells. 1024 samples make a map message of ~65 kB.
     max_samples: Annotated[int, msgspec.Meta(ge=16, le=4096)] = 1024
     # Lost uplinks enter as censored observations (SNR below γ_t) at the robot's last known position.
     censored: bool = True
