@@ -20,9 +20,12 @@ communication channels", IEEE TWC 2012), in dB::
   :data:`NEIGHBOURS` samples nearest to each :data:`TILE_M` tile of the map (a moving neighbourhood), so the cost
   per map is bounded whatever the number of samples.
 
-Samples (:class:`SampleBank`) are aggregated per map cell (count, summed position and SNR), and the data a
-prediction needs are bounded by coarsening the aggregation (cells merged 2×2 at a time) until at most
-``max_samples`` remain; an aggregate of n samples carries the nugget τ²/n. Everything here is deterministic
+Samples (:class:`SampleBank`) are aggregated per map cell (count, summed position and SNR), and each occupied cell
+is one observation — in the fit and in kriging, whatever its count: a robot that stands still sends hundreds of
+packets from one spot, and with multipath that is static in time they all carry the same fade, so they are not
+independent (weighting by count made the map worse as a run went on). The data a prediction needs are bounded by
+coarsening the cells (merged 2×2 at a time) until at most ``max_samples`` remain; an aggregate of n cells carries
+the nugget τ²/n. Everything here is deterministic
 arithmetic on its inputs, so any process that is given the same samples predicts the same map.
 """
 
@@ -319,7 +322,7 @@ class LearnedMap:
     """Trend + kriged shadowing from bounded data: everything a node needs to predict the map (module docstring).
 
     ``points_m`` (S, 2), ``residual_db`` (S,): the aggregated samples' residuals from the trend; ``counts`` (S,):
-    how many samples each aggregates (its nugget is τ²/n).
+    how many map cells each aggregates (its nugget is τ²/n).
     """
 
     params: ChannelParams
@@ -401,12 +404,13 @@ class LearnedMap:
 def learn(params: ChannelParams, bank: SampleBank, max_samples: int) -> LearnedMap:
     """Fit the trend and the covariance to every sample in ``bank`` and keep at most ``max_samples`` aggregated
     residuals for kriging (module docstring)."""
-    pts, snr, n = bank.arrays()
-    fit = fit_path_loss(params, pts, snr, n)
+    pts, snr, _ = bank.arrays()
+    cells = np.ones(len(snr))  # one observation per cell (see the module docstring)
+    fit = fit_path_loss(params, pts, snr, cells)
     resid = snr - trend_db(fit, params, pts)
     step = max(1, math.ceil(len(resid) / VARIOGRAM_POINTS))
     lags, semi, pairs = empirical_variogram(pts[::step], resid[::step])
-    variance = float(np.average(resid**2, weights=n)) if len(resid) else 0.0
+    variance = float(np.mean(resid**2)) if len(resid) else 0.0
     cov = fit_variogram(lags, semi, pairs, variance, VARIOGRAM_MAX_LAG_M / VARIOGRAM_BINS, VARIOGRAM_MAX_LAG_M)
-    kpts, kres, kn = coarsen(pts, resid, n, params.map_resolution_m, max_samples)
+    kpts, kres, kn = coarsen(pts, resid, cells, params.map_resolution_m, max_samples)
     return LearnedMap(params, fit, cov, kpts, kres, kn)
