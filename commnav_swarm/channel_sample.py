@@ -17,8 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from commnav_swarm.environment import channel_params
+from commnav_swarm.environment import channel_params, survey_bank_of
 from commnav_swarm.errors import UsageError
+from commnav_swarm.model import learning
 from commnav_swarm.model.channel import ChannelModel
 from commnav_swarm.paths import output_file
 from commnav_swarm.scenario import PRESETS, Scenario
@@ -58,7 +59,12 @@ def sample_line(
         chunk = line[i : i + _CHUNK]
         true_db[i : i + _CHUNK] = channel.base_snr_db([robot] * len(chunk), chunk, step)[1]
     distance_m = fraction * float(np.hypot(*(end - start)))
-    return np.column_stack([distance_m, line, true_db, channel.believed_snr_db(line), channel.base_mean_snr_db(line)])
+    if s.channel.knowledge == "learned":  # the map of the site survey, which the nodes start with
+        prior = learning.learn(channel.params, survey_bank_of(s, channel), s.channel.learning.max_samples)
+        believed = np.concatenate([prior.predict(line[i : i + _CHUNK])[0] for i in range(0, points, _CHUNK)])
+    else:
+        believed = channel.believed_snr_db(line)
+    return np.column_stack([distance_m, line, true_db, believed, channel.base_mean_snr_db(line)])
 
 
 def write_csv(table: np.ndarray, path: Path) -> None:
