@@ -8,7 +8,8 @@ it from the scenario (:attr:`Environment.belief`). With ``"learned"`` it changes
   reaches it and — ``channel.learning.censored`` — every lost uplink as a censored observation: the first uplink a
   robot loses after one that arrived says "SNR < γ_t" at the robot's last known position (moved by the control the
   base sent it, centralized; a robot moves at most one step, ~one map cell, in between). It enters the samples as
-  the truncated normal's mean E[γ | γ < γ_t] under the current prediction N(μ, σ² + τ²) — a single-imputation
+  the truncated normal's mean E[γ | γ < γ_t] (γ_t: a noise receiver's floor, if it has one) under the current
+  prediction N(μ, σ² + τ²) — a single-imputation
   E-step: a lost packet pulls the map down where it was lost, by as much as the current map says such a loss
   implies. Later losses of the same outage carry no position, so they add nothing.
 * Every ``channel.learning.update_every`` steps the base refits (trend, variogram, kriging samples), derives a new
@@ -162,7 +163,8 @@ class MapLearner:
 
     @cached_property
     def _threshold_db(self) -> float:
-        return self.env.scenario.channel.base_threshold_db
+        """Below this SNR an uplink is lost: γ_t, or a noise receiver's floor."""
+        return self.env.channel.receiver.floor_db(self.env.scenario.channel.base_threshold_db)
 
     def observe(self, k: int, arrived: dict[int, tuple[tuple[float, float], float | None]],
                 moved_m: dict[int, tuple[float, float]]) -> None:  # fmt: skip
