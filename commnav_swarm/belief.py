@@ -10,7 +10,8 @@ it from the scenario (:attr:`Environment.belief`). With ``"learned"`` it changes
   base sent it, centralized; a robot moves at most one step, ~one map cell, in between). It enters the samples as
   the truncated normal's mean E[γ | γ < γ_t] (γ_t: a noise receiver's floor, if it has one) under the current
   prediction N(μ, σ² + τ²) — a single-imputation E-step: a lost packet pulls the map down where it was lost, by
-  as much as the current map says such a loss implies. Later losses of the same outage carry no position, so they add nothing.
+  as much as the current map says such a loss implies. Later losses of the same outage carry no position, so they
+  add nothing.
 * Every ``channel.learning.update_every`` steps the base refits (trend, variogram, kriging samples), derives a new
   safe disc from ``mean − z σ > γ_t`` (``z = channel.learning.confidence``) and sends the new map (a
   :class:`~commnav_swarm.messages.MapEstimate`) to every robot as a downlink packet — the proxy may drop it — and

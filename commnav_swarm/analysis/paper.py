@@ -211,8 +211,8 @@ def _plot_learning(results: dict[str, dict[str, Any]], path: Path, runs: int) ->
                         label="learned (end of run)")  # fmt: skip
             if col == 2:
                 start = [mean_ci95([float(s["map_rmse_db_start"]) for s in r["learned"][n]]) for n in r["learned"]]
-                ax.errorbar(xs, [m for m, _ in start], yerr=[h for _, h in start], marker="s", capsize=3, ls="--",
-                            label="learned (survey only)")  # fmt: skip
+                survey = {"marker": "s", "capsize": 3, "ls": "--", "color": "0.4", "label": "learned (survey only)"}
+                ax.errorbar(xs, [m for m, _ in start], yerr=[h for _, h in start], **survey)
             for k, summaries in r["fixed"].items():
                 if summaries:
                     m, h = mean_ci95([metric(s) for s in summaries])
