@@ -87,11 +87,19 @@ def safe_disc(
                 changed = True
         if not changed:
             break
+    # A centre is feasible when its radius reaches past every required disc. Cells are dropped as soon as one disc
+    # does not fit, so each further disc is tested on the survivors only (a target path brings hundreds of discs).
+    flat_radius, flat_x, flat_y = radius.ravel(), gx.ravel(), gy.ravel()
     for centers_req, radii_req in required:
-        need = np.zeros(safe_mask.shape)
+        alive = np.flatnonzero(flat_radius > 0.0)
         for c, r in zip(np.asarray(centers_req, dtype=float), np.asarray(radii_req, dtype=float), strict=True):
-            need = np.maximum(need, np.hypot(gx - c[0], gy - c[1]) + r + clearance_m)
-        feasible = radius >= need
+            reach = np.hypot(flat_x[alive] - c[0], flat_y[alive] - c[1]) + r + clearance_m
+            alive = alive[flat_radius[alive] >= reach]
+            if alive.size == 0:
+                break
+        feasible = np.zeros(flat_radius.size, dtype=bool)
+        feasible[alive] = True
+        feasible = feasible.reshape(radius.shape)
         if feasible.any():
             break
     else:
