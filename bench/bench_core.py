@@ -2,7 +2,7 @@
 
 Run: ``python bench/bench_core.py``. Prints figures measured in this run only (the machine is shared and noisy, so
 every figure is the best of several repeats and every ratio compares numbers from the same run).
-Goals (issue 2): fig3 ≤ 150 µs per step; ∇φ at N = 256, M = 5: ≤ 2 ms and ≥ 15× the double loop.
+Goals (issues 2 and 12): fig3 ≤ 150 µs per step; ∇φ at N = 256, M = 5: ≤ 2 ms and ≥ 15× the double loop.
 """
 
 from __future__ import annotations
@@ -74,7 +74,7 @@ def gradient_figures() -> None:
     centers = np.array([[-60.0, 0.0], [60.0, 10.0], [0.0, 70.0], [10.0, -65.0], [-40.0, -50.0]])
     world = nav.NavWorld(centers, np.full(5, 3.0), np.zeros(2), 150.0)
     print("∇φ (centralized, all pairs), M = 5 obstacles:")
-    print(f"{'N':>5} {'vectorised':>12} {'python loop':>12} {'speed-up':>9}")
+    print(f"{'N':>5} {'terms()':>12} {'python loop':>12} {'speed-up':>9}  form of terms()")
     for n in (4, 16, 64, 256):
         side = math.ceil(math.sqrt(n))
         grid = np.array([(i, j) for i in range(side) for j in range(side)][:n], dtype=float) * 5.0
@@ -92,17 +92,22 @@ def gradient_figures() -> None:
         inner = max(1, 2000 // (n * n // 8 + 1))
         t_vec = best_of(vectorised, 7, inner)
         t_ref = best_of(lambda ref_q=ref_q, ref_r=ref_r, x=x: reference_direction(ref_q, ref_r, x, p, world), 5)
-        print(f"{n:>5} {t_vec * 1e3:>9.3f} ms {t_ref * 1e3:>9.3f} ms {t_ref / t_vec:>8.1f}×")
+        form = "plain floats" if n <= nav.FLOAT_PATH_MAX_SELVES else "arrays"
+        print(f"{n:>5} {t_vec * 1e3:>9.3f} ms {t_ref * 1e3:>9.3f} ms {t_ref / t_vec:>8.1f}×  {form}")
     print("goal at N = 256: ≤ 2 ms and ≥ 15× the loop")
 
 
 def step_figures() -> None:
-    print("in-process simulator, µs per step (best of 5 runs):")
+    print("in-process simulator, µs per step (best of 5 runs of 400 steps; the preset's own mode first):")
     for preset in ("fig3", "fig4", "fig7", "fig8"):
-        scn, env = prepare(preset, ["steps=400"])
-        t = best_of(lambda scn=scn, env=env: sim.run(scn, env), 5)
-        print(f"  {preset}: {t / scn.steps * 1e6:7.1f} µs/step")
-    print("goal for fig3: ≤ 150 µs/step")
+        figures = []
+        own = prepare(preset, ["steps=400"])[0].mode
+        for mode in (own, *({"centralized", "decentralized"} - {own})):
+            scn, env = prepare(preset, ["steps=400", f"mode={mode}"])
+            t = best_of(lambda scn=scn, env=env: sim.run(scn, env), 5)
+            figures.append(f"{mode} {t / scn.steps * 1e6:7.1f}")
+        print(f"  {preset}: " + " | ".join(figures))
+    print("goal for fig3 (centralized): ≤ 150 µs/step")
 
 
 if __name__ == "__main__":

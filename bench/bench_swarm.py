@@ -1,15 +1,18 @@
 """The swarm as processes: lockstep steps/s against the cost of bare Zenoh hops, proxy throughput, recorder
 completeness and memory per node — all measured in this run (the machine is shared and noisy).
 
-Run: ``python bench/bench_swarm.py [--steps 400] [--robots 4,16,32]``.
-Goals (issue 3): ≥ 800 steps/s at N = 4 with each step ≤ 2.5× the critical path of bare hops; ≥ 100 steps/s at
-N = 32; proxy ≥ 50 k packets/s with SNR sampling and decision logging; the recorder drops nothing; ≤ 80 MB RSS per
-node.
+Run: ``python bench/bench_swarm.py [--steps 400] [--robots 4,16,32] [--runtime-ab]``.
+Scale goals, each printed beside its figure: a lockstep step at N = 4 ≤ 2× the critical path of bare hops
+measured in the same run; ≥ 100 steps/s at N = 32; N = 64 (preset swarm64) in real time at 10 Hz with ≤ 1 % of
+packets late (the summary's ``late_fraction``); N = 128 (preset swarm128) lockstep completes with ≤ 80 MB peak RSS
+per node. Every run also prints the CPU each process spent per step (from /proc, between the first and the last
+tick) and the deliveries per step (what the nodes say they received), so the remaining time is attributable.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import statistics
@@ -24,8 +27,9 @@ from pathlib import Path
 import numpy as np
 from mcap.reader import make_reader
 
+from commnav_swarm.bus.zenoh_bus import NODE_RUNTIME_ENV
 from commnav_swarm.messages import encode
-from commnav_swarm.recording.mcap_log import TYPES_BY_SCHEMA, steps_per_second
+from commnav_swarm.recording.mcap_log import RECORDER_METADATA, TYPES_BY_SCHEMA, WALLCLOCK_METADATA, steps_per_second
 from commnav_swarm.roles import channel, robot, world
 from commnav_swarm.runs import prepare
 from commnav_swarm.supervisor import free_tcp_port
@@ -155,40 +159,91 @@ def children_of(pid: int) -> dict[int, str]:
     return out
 
 
-def swarm_run(robots: int, steps: int, tmp: Path) -> dict:
-    """One `commnav up` run: steps/s from the router timestamps of the ticks, peak RSS per node, drop check."""
-    record = tmp / f"n{robots}.mcap"
+def role_of(name: str) -> str:
+    return "robot" if name.startswith("robot") else name
+
+
+def cpu_per_step(samples: list[tuple[float, dict[str, float]]], first_s: float, last_s: float, steps: int) -> dict:
+    """CPU seconds per step of each node between the first and the last tick (interpolated between /proc samples
+    taken every ~0.1 s), so start-up and shutdown are left out."""
+
+    def at(t: float, name: str) -> float:
+        pts = [(ts, c[name]) for ts, c in samples if name in c]
+        if not pts:
+            return 0.0
+        times = [ts for ts, _ in pts]
+        return float(np.interp(t, times, [c for _, c in pts]))
+
+    names = {n for _, c in samples for n in c}
+    return {n: (at(last_s, n) - at(first_s, n)) / max(steps, 1) for n in sorted(names)}
+
+
+def swarm_run(steps: int, tmp: Path, extra: tuple[str, ...] = (), env: dict | None = None) -> dict:
+    """One `commnav up` run: steps/s from the router timestamps of the ticks, peak RSS and CPU per step of every
+    process (router + supervisor included), publications (relays included) and deliveries per step (what the nodes
+    and the recorder say they received; the supervisor's few events are not counted), drop check."""
+    record = tmp / f"run{len(list(tmp.glob('*.mcap')))}.mcap"
+    argv = [sys.executable, "-m", "commnav_cli.app", "up", "--steps", str(steps), "--record", str(record), "--json"]
     proc = subprocess.Popen(
-        ["commnav", "up", "--robots", str(robots), "--steps", str(steps), "--record", str(record), "--json"],
+        [*argv, *extra],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        env=env,
     )
     peak: dict[str, float] = {}
+    samples: list[tuple[float, dict[str, float]]] = []
     while proc.poll() is None:
+        now = time.time()
+        cpu: dict[str, float] = {}
+        with contextlib.suppress(OSError, IndexError):
+            cpu["router+supervisor"] = cpu_s(proc.pid)
         for pid, name in children_of(proc.pid).items():
             peak[name] = max(peak.get(name, 0.0), node_rss_mb(pid))
-        time.sleep(0.25)
+            with contextlib.suppress(OSError, IndexError):
+                cpu[name] = cpu_s(pid)
+        samples.append((now, cpu))
+        time.sleep(0.1)
     out, err = proc.communicate()
     if proc.returncode != 0:
         raise RuntimeError(f"commnav up failed ({proc.returncode}): {err[-2000:]}")
-    per_sender, stopped = Counter(), {}
+    per_sender, stopped, received, relays = Counter(), {}, Counter(), Counter()
     with open(record, "rb") as f:
-        for schema, _channel, msg in make_reader(f).iter_messages(log_time_order=False):
+        reader = make_reader(f)
+        meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        wall = meta[WALLCLOCK_METADATA]
+        received["recorder"] = int(meta.get(RECORDER_METADATA, {}).get("received", 0))
+        for schema, _channel, msg in reader.iter_messages(log_time_order=False):
             if schema.name not in TYPES_BY_SCHEMA:
                 continue
             data = json.loads(msg.data)
             per_sender[data["sender"]] += 1
             if data.get("event") == "stopped":
-                stopped[data["sender"]] = json.loads(data["detail"])["published"]
+                detail = json.loads(data["detail"])
+                stopped[data["sender"]] = detail["published"]
+                received[data["sender"]] = detail.get("received", 0)
+                relays[data["sender"]] = detail.get("relays", 0)
     missing = {s: n - per_sender[s] for s, n in stopped.items() if per_sender[s] != n}
+    first_s, last_s = int(wall["first_tick_ns"]) / 1e9, int(wall["last_tick_ns"]) / 1e9
+    per_node = cpu_per_step(samples, first_s, last_s, int(wall["ticks"]) - 1)
+    per_role: Counter[str] = Counter()
+    for name, c in per_node.items():
+        per_role[role_of(name)] += c
     return {
         "steps_per_s": steps_per_second(record),
         "peak_rss_mb": peak,
         "dropped_by_recorder": missing,
-        "messages_per_step": sum(per_sender.values()) / steps,
+        "publications_per_step": (sum(stopped.values()) + sum(relays.values())) / steps,
+        "deliveries_per_step": sum(received.values()) / steps,
+        "cpu_per_step_s": dict(per_role),
         "summary": json.loads(out),
     }
+
+
+def print_cpu(label: str, cpu: dict[str, float]) -> None:
+    total = sum(cpu.values())
+    parts = ", ".join(f"{k} {v * 1e3:.2f}" for k, v in sorted(cpu.items(), key=lambda kv: -kv[1]))
+    print(f"  {label}: CPU per step {total * 1e3:.2f} ms = {parts} (ms)")
 
 
 def proxy_throughput(phases: int) -> float:
@@ -213,11 +268,35 @@ def proxy_throughput(phases: int) -> float:
     return done / (time.perf_counter() - t0)
 
 
+def scale_run(label: str, robots: int | None, steps: int, tmp: Path, *extra: str, env: dict | None = None) -> dict:
+    """One swarm run, printed with its throughput, deliveries, memory and CPU per process per step."""
+    args = tuple(extra) + (() if robots is None else ("--robots", str(robots)))
+    r = swarm_run(steps, tmp, args, env)
+    rss = r["peak_rss_mb"]
+    print(
+        f"{label}: {r['steps_per_s']:6.1f} steps/s = {1e3 / r['steps_per_s']:6.2f} ms/step; "
+        f"{r['publications_per_step']:.0f} publications, {r['deliveries_per_step']:.0f} deliveries per step; "
+        f"peak RSS per node max {max(rss.values()):.0f} MB (median {statistics.median(rss.values()):.0f} MB); "
+        f"recorder dropped {sum(r['dropped_by_recorder'].values())} messages"
+    )
+    print_cpu(label, r["cpu_per_step_s"])
+    return r
+
+
+def goal(text: str, met: bool) -> str:
+    return f"{text}  [{'met' if met else 'MISSED'}]"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--steps", type=int, default=400)
-    parser.add_argument("--robots", default="4,16,32")
+    parser.add_argument("--robots", default="4,16,32", help="lockstep fig3 runs (N = 4 and 32 give two goals)")
     parser.add_argument("--pings", type=int, default=2000)
+    parser.add_argument("--realtime-steps", type=int, default=150, help="N = 64 at 10 Hz (0 skips it)")
+    parser.add_argument("--large-steps", type=int, default=100, help="N = 128 lockstep (0 skips it)")
+    parser.add_argument(
+        "--runtime-ab", action="store_true", help="also run N = 4 and 32 with Zenoh's default runtime in the nodes"
+    )
     args = parser.parse_args()
 
     direct, _ = ping_pong(relay=False, n=args.pings)
@@ -236,24 +315,68 @@ def main() -> None:
         f"(≤ {1 / critical:.0f} steps/s at best)"
     )
 
-    with tempfile.TemporaryDirectory() as tmp:
+    goals: list[str] = []
+    with tempfile.TemporaryDirectory() as tmp_name:
+        tmp = Path(tmp_name)
+        runs = {}
         for n in (int(x) for x in args.robots.split(",")):
-            r = swarm_run(n, args.steps, Path(tmp))
-            step_s = 1 / r["steps_per_s"]
-            rss = r["peak_rss_mb"]
-            print(
-                f"fig3 lockstep, N = {n:>2}: {r['steps_per_s']:6.1f} steps/s = {step_s * 1e3:6.2f} ms/step = "
-                f"{step_s / critical:4.1f}× the critical path; {r['messages_per_step']:.0f} messages/step; "
-                f"peak RSS per node max {max(rss.values()):.0f} MB "
-                f"(median {statistics.median(rss.values()):.0f} MB); recorder dropped "
-                f"{sum(r['dropped_by_recorder'].values())} messages"
+            runs[n] = scale_run(f"fig3 lockstep, N = {n:>3}", n, args.steps, tmp, "--scenario", "fig3")
+        if args.runtime_ab:
+            default_env = {**os.environ, NODE_RUNTIME_ENV: ""}
+            for n in (4, 32):
+                scale_run(
+                    f"fig3 lockstep, N = {n:>3}, Zenoh's default runtime in the nodes",
+                    n,
+                    args.steps,
+                    tmp,
+                    "--scenario",
+                    "fig3",
+                    env=default_env,
+                )
+        if 4 in runs:
+            ratio = (1 / runs[4]["steps_per_s"]) / critical
+            goals.append(
+                goal(f"N = 4 lockstep step = {ratio:.1f}× the critical path of bare hops (goal ≤ 2×)", ratio <= 2)
+            )
+        if 32 in runs:
+            rate = runs[32]["steps_per_s"]
+            goals.append(goal(f"N = 32 lockstep: {rate:.0f} steps/s (goal ≥ 100)", rate >= 100))
+        if args.realtime_steps:
+            r = scale_run(
+                "swarm64 real time 10 Hz, N =  64",
+                None,
+                args.realtime_steps,
+                tmp,
+                "--scenario",
+                "swarm64",
+                "--clock",
+                "realtime",
+                "--rate",
+                "10",
+            )
+            late = r["summary"].get("late_fraction")
+            steps_done = r["summary"]["steps"]
+            ok = late is not None and late <= 0.01 and steps_done == args.realtime_steps
+            late_text = "n/a" if late is None else f"{100 * late:.2f} %"
+            goals.append(
+                goal(f"N = 64 real time at 10 Hz: {steps_done} steps, late packets {late_text} (goal ≤ 1 %)", ok)
+            )
+        if args.large_steps:
+            r = scale_run("swarm128 lockstep, N = 128", None, args.large_steps, tmp, "--scenario", "swarm128")
+            worst = max(r["peak_rss_mb"].values())
+            done = r["summary"]["steps"] == args.large_steps
+            goals.append(
+                goal(
+                    f"N = 128 lockstep completed {r['summary']['steps']} steps, peak RSS per node ≤ {worst:.0f} MB "
+                    "(goal: completes, ≤ 80 MB)",
+                    done and worst <= 80,
+                )
             )
     rate = proxy_throughput(phases=40)
     print(f"proxy work per packet (SNR sampling + decision + encoding): {rate / 1e3:.0f} k packets/s")
-    print(
-        "goals: ≥ 800 steps/s and ≤ 2.5× at N = 4; ≥ 100 steps/s at N = 32; proxy ≥ 50 k packets/s; "
-        "no recorder drops; ≤ 80 MB RSS per node"
-    )
+    print("scale goals (issue 13), measured in this run:")
+    for line in goals:
+        print("  " + line)
 
 
 if __name__ == "__main__":

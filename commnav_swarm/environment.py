@@ -2,6 +2,13 @@
 
 Every node builds its Environment from the same scenario and seed, and the construction is deterministic, so all
 processes agree on the true channel, the believed map and the safe disc (q_0, r_c) without exchanging them.
+
+**Setup cache.** The believed map and the safe disc are pure functions of their inputs, and in a sweep most runs
+share those inputs (a Rician-K sweep of fig4 changes neither: the seed only enters through the shadowing field and,
+when the base knows the true channel, the multipath map). So both are memoised per process, keyed by the content of
+what they are computed from (:func:`_believed_map_key`, :func:`_disc_key`) — never by the scenario's name or seed —
+so a cached value is bit for bit the value a fresh computation gives. ``COMMNAV_SETUP_CACHE=off`` in the environment
+turns the cache off (the bench measures the per-run path that way).
 """
 
 from __future__ import annotations
@@ -10,7 +17,9 @@ import dataclasses
 import hashlib
 import json
 import math
-from collections.abc import Mapping
+import os
+from collections import OrderedDict
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -38,6 +47,58 @@ if TYPE_CHECKING:
 DISC_CLEARANCE_M = 0.5
 """Gap kept between the safe disc's edge and the robots, the target start and straddled obstacles."""
 
+SETUP_CACHE_ENV = "COMMNAV_SETUP_CACHE"
+"""Environment variable: ``off`` turns the setup cache off (module docstring)."""
+SETUP_CACHE_SIZE = 16
+"""Entries kept per cached quantity (each map is ~0.5 MB at the presets' 0.5 m grid over a 60 m workspace)."""
+
+_setup_cache: OrderedDict[tuple, Any] = OrderedDict()
+
+
+def _cached(key: tuple, compute: Callable[[], Any]) -> Any:
+    """``compute()``, memoised under ``key`` (least recently used out first) unless the cache is off."""
+    if os.environ.get(SETUP_CACHE_ENV, "").lower() == "off":
+        return compute()
+    if key in _setup_cache:
+        _setup_cache.move_to_end(key)
+        return _setup_cache[key]
+    value = compute()
+    _setup_cache[key] = value
+    while len(_setup_cache) > 2 * SETUP_CACHE_SIZE:
+        _setup_cache.popitem(last=False)
+    return value
+
+
+def _content(*arrays: np.ndarray | None) -> bytes:
+    """A digest of arrays' shapes, dtypes and bytes: the part of a cache key that stands for array inputs."""
+    h = hashlib.blake2b(digest_size=16)
+    for a in arrays:
+        if a is None:
+            h.update(b"none")
+            continue
+        a = np.ascontiguousarray(a)
+        h.update(f"{a.dtype.str}{a.shape}".encode())
+        h.update(a.tobytes())
+    return h.digest()
+
+
+def _believed_map_key(channel: ChannelModel) -> tuple:
+    """What :meth:`ChannelModel.believed_map_db` depends on: the channel's parameters (which hold the geometry) and
+    its seeded fields — the shadowing field, and the multipath map when the base knows the true channel."""
+    multipath = channel.multipath_db if channel.params.knowledge == "exact" else None
+    return ("believed_map_db", channel.params, _content(channel.shadowing_db, multipath))
+
+
+def believed_map_db(channel: ChannelModel) -> np.ndarray:
+    """The channel's believed map (read-only), from the setup cache (module docstring)."""
+
+    def compute() -> np.ndarray:
+        out = channel.believed_map_db()
+        out.flags.writeable = False
+        return out
+
+    return _cached(_believed_map_key(channel), compute)
+
 
 @dataclass(frozen=True)
 class Environment:
@@ -63,7 +124,7 @@ class Environment:
             believed = prior_map.maps_db[0]
             safe = prior_map.safe_mask(threshold, s.channel.learning.confidence)
         else:
-            believed = channel.believed_map_db()
+            believed = believed_map_db(channel)
             safe = believed > threshold
         _require_safe_start(s, channel, believed, threshold)
         if disc is not None:
@@ -71,7 +132,8 @@ class Environment:
             env._require_trajectory_in_disc()
             return env
         robots = np.array([r.position_m for r in s.robots])
-        path = ring_extremes_m(target_path_m(s))
+        path_m = target_path_m(s)
+        path = ring_extremes_m(path_m)
         ring_m = ring_radius_m(s)
         with_ring, path_only = required_discs(s, robots, path)
 
@@ -100,6 +162,7 @@ class Environment:
                 "or set navigation.partial_ring_ok = true to plan with a disc that cuts the ring"
             ) from None
         env = cls(s, channel, disc, prior_map)
+        env.__dict__["target_path_m"] = path_m  # the cached property's value, computed once above
         env._require_trajectory_in_disc()
         return env
 
@@ -179,6 +242,26 @@ class Environment:
         return np.array([o.radius_m for o in self.scenario.obstacles], dtype=float)
 
     @cached_property
+    def observation_constants(self) -> Mapping[str, np.ndarray]:
+        """Read-only arrays every :class:`~commnav_swarm.control.observation.Observation` of this run shares (robot
+        radii, the base, the safe disc's centre, the obstacles), built once instead of copied per call."""
+
+        def frozen(a: Any) -> np.ndarray:
+            out = np.array(a, dtype=float)
+            out.flags.writeable = False
+            return out
+
+        return MappingProxyType(
+            {
+                "radii_m": frozen(self.robot_radii_m),
+                "base_m": frozen(self.scenario.base.position_m),
+                "safe_disc_center_m": frozen(self.disc.center_m),
+                "obstacle_centers_m": frozen(self.obstacle_centers_m),
+                "obstacle_radii_m": frozen(self.obstacle_radii_m),
+            }
+        )
+
+    @cached_property
     def controller(self) -> Controller:
         """The scenario's controller, loaded once per process (:mod:`commnav_swarm.control`)."""
         return load_controller(self.scenario.controller)
@@ -248,11 +331,16 @@ def required_discs(
 
 
 def disc_in(
-    s: Scenario, channel: ChannelModel, safe: np.ndarray, alternatives: list[tuple[np.ndarray, np.ndarray]]
+    s: Scenario,
+    channel: ChannelModel,
+    safe: np.ndarray,
+    alternatives: list[tuple[np.ndarray, np.ndarray]],
+    cache: bool = True,
 ) -> SafeDisc:
     """The largest disc in the believed-safe cells ``safe`` that holds the first satisfiable alternative
-    (:func:`~commnav_swarm.model.workspace.safe_disc`); raises NoSafeDiscError."""
-    return safe_disc(
+    (:func:`~commnav_swarm.model.workspace.safe_disc`), from the setup cache unless ``cache`` is off (a learned
+    map's refits are one-off inputs that would only push the shared ones out); raises NoSafeDiscError."""
+    args = (
         channel.grid.points_m,
         channel.grid.resolution_m,
         safe,
@@ -262,13 +350,17 @@ def disc_in(
         alternatives,
         DISC_CLEARANCE_M,
     )
+    found = _cached(_disc_key(*args), lambda: _find_disc(*args)) if cache else _find_disc(*args)
+    if isinstance(found, NoSafeDiscError):
+        raise NoSafeDiscError(str(found))
+    return found
 
 
 def find_disc(env: Environment, safe: np.ndarray, required: tuple) -> SafeDisc:
     """A learned map's disc: the largest one in ``safe`` holding every robot and the ring, else every robot and the
     target's path (a learned map need not confirm the ring, see :meth:`Environment.build`); raises
     NoSafeDiscError."""
-    return disc_in(env.scenario, env.channel, safe, list(required))
+    return disc_in(env.scenario, env.channel, safe, list(required), cache=False)
 
 
 def survey_bank_of(s: Scenario, channel: ChannelModel) -> learning.SampleBank:
@@ -277,6 +369,30 @@ def survey_bank_of(s: Scenario, channel: ChannelModel) -> learning.SampleBank:
     points = learning.survey_points_m(channel.params, s.channel.learning.prior_samples, s.seed)
     bank.add(points, learning.survey_snr_db(channel, points, s.seed))
     return bank
+
+
+def _disc_key(
+    grid_points_m: np.ndarray,
+    resolution_m: float,
+    safe_mask: np.ndarray,
+    workspace_radius_m: float,
+    obstacle_centers_m: np.ndarray,
+    obstacle_radii_m: np.ndarray,
+    required: list[tuple[np.ndarray, np.ndarray]],
+    clearance_m: float,
+) -> tuple:
+    """Every input of :func:`~commnav_swarm.model.workspace.safe_disc`, by content."""
+    arrays = [grid_points_m, safe_mask, obstacle_centers_m, obstacle_radii_m]
+    arrays += [np.asarray(a, dtype=float) for pair in required for a in pair]
+    return ("safe_disc", resolution_m, workspace_radius_m, clearance_m, len(required), _content(*arrays))
+
+
+def _find_disc(*args: Any) -> SafeDisc | NoSafeDiscError:
+    """:func:`~commnav_swarm.model.workspace.safe_disc`, with "no disc" returned (so it is cached too) not raised."""
+    try:
+        return safe_disc(*args)
+    except NoSafeDiscError as exc:
+        return exc
 
 
 def target_motion(s: Scenario) -> TargetMotion:

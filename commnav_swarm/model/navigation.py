@@ -38,6 +38,7 @@ robot the base has lost, a neighbour whose beacon dropped).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -79,8 +80,18 @@ class NavWorld:
         """Obstacle centres with the disc centre appended, (M'+1, 2): the static factors of β in one array."""
         return self._static_centers
 
+    @property
+    def obstacle_discs(self) -> tuple[tuple[float, float, float], ...]:
+        """(x, y, radius) of every obstacle as plain floats, for the per-robot checks."""
+        return self._obstacle_discs
+
     def __post_init__(self) -> None:
         object.__setattr__(self, "_static_centers", np.vstack([self.obstacle_centers_m, self.disc_center_m]))
+        discs = zip(
+            np.reshape(self.obstacle_centers_m, (-1, 2)).tolist(), np.ravel(self.obstacle_radii_m).tolist(), strict=True
+        )
+        object.__setattr__(self, "_obstacle_discs", tuple((x, y, r) for (x, y), r in discs))
+        object.__setattr__(self, "_disc_center", tuple(float(v) for v in np.ravel(self.disc_center_m)))
 
 
 @dataclass(frozen=True, slots=True)
@@ -109,8 +120,8 @@ def _upper_pairs(n: int) -> np.ndarray:
 
 def star_pairs(robot: int, neighbours: np.ndarray) -> np.ndarray:
     """Pairs (robot, i) for i in the neighbour set: the pair set of Eq. 18."""
-    nb = np.asarray(neighbours, dtype=np.intp)
-    return np.stack([np.full(nb.size, robot, dtype=np.intp), nb], axis=1)
+    nb = np.asarray(neighbours, dtype=np.intp).ravel().tolist()
+    return np.array([(robot, i) for i in nb], dtype=np.intp).reshape(-1, 2)
 
 
 def terms(
@@ -138,6 +149,12 @@ def terms(
     n = q.shape[0]
     selves = np.asarray(selves, dtype=np.intp)
     pairs = np.asarray(pairs, dtype=np.intp).reshape(-1, 2)
+    if _on_floats(selves.size, len(pairs), world):
+        tx, ty = np.asarray(target_m, dtype=float).ravel().tolist()
+        try:
+            return _terms_floats(q.tolist(), r.tolist(), tx, ty, selves.tolist(), pairs.tolist(), p, world, gradients)
+        except CollisionError:
+            pass  # the array form below raises it with its description
     grad_J = np.zeros((n, 2))
     grad_lb = np.zeros((n, 2))
     qs = q[selves]
@@ -194,6 +211,168 @@ def terms(
                 v = w * rel_axis
                 out[:, axis] += np.bincount(pi, v, minlength=n) - np.bincount(pj, v, minlength=n)
     return NavTerms(J, log_beta, grad_J, grad_lb)
+
+
+FLOAT_PATH_MAX_SELVES = 12
+FLOAT_PATH_MAX_PAIRS = 66
+"""Up to these many selves and pairs (N = 12 centralized) :func:`terms` computes on plain floats, where NumPy's
+fixed cost per call dominates (N = 4: ~4× faster); above, on arrays. Both forms perform the same floating-point
+operations in the same order — each sum as NumPy's pairwise summation orders it (:func:`_pairwise_sum`), the dot
+product as BLAS does below 16 terms — so they return the same bits and the digests do not depend on the form
+(``tests/test_fast_path.py`` compares them bit for bit)."""
+_PAIRWISE_BLOCK = 128
+"""NumPy's pairwise-summation block: sums of at most this many terms are one block of eight accumulators."""
+
+
+def _pairwise_sum(values: list[float]) -> float:
+    """Σ values in NumPy's order for a contiguous float64 array of ≤ 128 terms (``ndarray.sum``: sequential below
+    eight terms, else eight interleaved accumulators combined as a tree, then the rest in order)."""
+    n = len(values)
+    if n < 8:
+        total = 0.0
+        for v in values:
+            total += v
+        return total
+    acc = values[:8]
+    i = 8
+    end = n - n % 8
+    while i < end:
+        for j in range(8):
+            acc[j] += values[i + j]
+        i += 8
+    total = ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]))
+    for v in values[i:]:
+        total += v
+    return total
+
+
+def _on_floats(selves: int, pairs: int, world: NavWorld) -> bool:
+    """Does :func:`terms` take the plain-float form for this many selves and pairs (:data:`FLOAT_PATH_MAX_SELVES`)?"""
+    return (
+        0 < selves <= FLOAT_PATH_MAX_SELVES
+        and pairs <= FLOAT_PATH_MAX_PAIRS
+        and selves * (len(world.obstacle_discs) + 1) <= _PAIRWISE_BLOCK
+    )
+
+
+def _terms_floats(
+    ql: list[list[float]],
+    rl: list[float],
+    tx: float,
+    ty: float,
+    selves: list[int],
+    pairs: list[list[int]],
+    p: NavParams,
+    world: NavWorld,
+    gradients: bool,
+) -> NavTerms:
+    """:func:`terms` on plain floats (positions ``ql`` as rows [x, y], radii ``rl``, the target (tx, ty)),
+    operation for operation (see :data:`FLOAT_PATH_MAX_SELVES`); raises a bare CollisionError (the caller
+    describes it)."""
+    n = len(ql)
+    r_s = p.sweet_spot_radius_m
+    gJ = [[0.0, 0.0] for _ in range(n)]
+    gL = [[0.0, 0.0] for _ in range(n)]
+    J = 0.0
+    for a in selves:
+        dx, dy = ql[a][0] - tx, ql[a][1] - ty
+        dist = math.sqrt(dx * dx + dy * dy)
+        err = dist - r_s
+        J += err * err
+        if gradients:
+            scale = 2.0 * err / (dist if dist > 0.0 else math.inf)
+            gJ[a] = [scale * dx, scale * dy]
+
+    obstacles = world.obstacle_discs
+    cx0, cy0 = world._disc_center
+    r_c = world.disc_radius_m
+    logs: list[float] = []  # log arguments: the static factors, then the pairs
+    rel_static: list[tuple[int, list[tuple[float, float, float]]]] = []
+    for a in selves:
+        qx, qy = ql[a]
+        ra = rl[a]
+        rows = []
+        for ox, oy, ro in obstacles:
+            rx, ry = qx - ox, qy - oy
+            rho = ra + ro
+            diff = (rx * rx + ry * ry) - rho * rho
+            if not diff > 0.0:
+                raise CollisionError
+            logs.append(diff)
+            rows.append((rx, ry, diff))
+        rx, ry = qx - cx0, qy - cy0
+        rho = r_c - ra
+        diff = (rx * rx + ry * ry) - rho * rho
+        if not -diff > 0.0 or not rho > 0.0:
+            raise CollisionError
+        logs.append(-diff)
+        rows.append((rx, ry, diff))
+        rel_static.append((a, rows))
+    n_static = len(logs)
+    pair_rel = []
+    for i, j in pairs:
+        qi, qj = ql[i], ql[j]
+        rx = qi[0] - qj[0]
+        ry = qi[1] - qj[1]
+        d2 = rx * rx + ry * ry
+        rsum = rl[i] + rl[j]
+        beta = d2 - rsum * rsum
+        if not beta > 0.0:
+            raise CollisionError
+        logs.append(beta)
+        pair_rel.append((i, j, rx, ry, d2, beta))
+    log_values = np.log(logs).tolist()  # one NumPy call: the same logarithm as the array form
+    log_beta = _pairwise_sum(log_values[:n_static])
+    if gradients:
+        for a, rows in rel_static:
+            sx = sy = 0.0
+            for rx, ry, diff in rows:
+                sx += rx / diff
+                sy += ry / diff
+            gL[a] = [2.0 * sx, 2.0 * sy]
+    if pair_rel:
+        log_beta += _pairwise_sum(log_values[n_static:])
+        d_c = p.collision_range_m
+        cubes = []
+        if gradients:
+            a3 = -3.0 * p.a
+            # Per pair: ∇ log β_ij = 2 (q_i − q_j)/β_ij and ∇g_ij = g'(r)(q_i − q_j)/r, summed per robot in pair order
+            # into what is added to i and what is subtracted from j (as np.bincount does), then applied.
+            add_l = [[0.0, 0.0] for _ in range(n)]
+            sub_l = [[0.0, 0.0] for _ in range(n)]
+            add_j = [[0.0, 0.0] for _ in range(n)]
+            sub_j = [[0.0, 0.0] for _ in range(n)]
+            for i, j, rx, ry, d2, beta in pair_rel:
+                dp = math.sqrt(d2)
+                short = max(d_c - dp, 0.0)
+                cubes.append(short * short * short)
+                w = 2.0 / beta
+                vx, vy = w * rx, w * ry
+                add_l[i][0] += vx
+                add_l[i][1] += vy
+                sub_l[j][0] += vx
+                sub_l[j][1] += vy
+                w = a3 * short * short / dp
+                vx, vy = w * rx, w * ry
+                add_j[i][0] += vx
+                add_j[i][1] += vy
+                sub_j[j][0] += vx
+                sub_j[j][1] += vy
+            for k in range(n):
+                gk, ak, sk = gL[k], add_l[k], sub_l[k]
+                gk[0] += ak[0] - sk[0]
+                gk[1] += ak[1] - sk[1]
+                gk, ak, sk = gJ[k], add_j[k], sub_j[k]
+                gk[0] += ak[0] - sk[0]
+                gk[1] += ak[1] - sk[1]
+        else:
+            for *_, d2, _ in pair_rel:
+                short = max(d_c - math.sqrt(d2), 0.0)
+                cubes.append(short * short * short)
+        J += p.a * _pairwise_sum(cubes)
+    if not gradients:
+        return NavTerms(J, log_beta, np.zeros((n, 2)), np.zeros((n, 2)))
+    return NavTerms(J, log_beta, np.array(gJ), np.array(gL))
 
 
 def _describe_static_collision(selves: np.ndarray, diff: np.ndarray) -> str:
@@ -264,25 +443,46 @@ def safe_step(
     positions of the robots in ``selves`` and ``pairs`` only, and checks the step against those and ``world``.
     """
     robots = np.asarray(robots, dtype=np.intp)
-    u = controls(t, robots, p)
     start = merit(t, p.kappa)
-    if not np.isfinite(start):  # J = 0: already at a minimum, nothing decreases φ
-        return SafeStep(np.zeros_like(u), 0)
+    if not math.isfinite(start):  # J = 0: already at a minimum, nothing decreases φ
+        return SafeStep(np.zeros((robots.size, 2)), 0)
+    # u = −μ₀ d saturated (:func:`controls`), on plain floats: the same operations as on the arrays.
+    d = descent_direction(t, p.kappa)[robots].tolist()
+    u = [saturated(-p.gain * dx, -p.gain * dy, p.max_step_m) for dx, dy in d]
+    selves = np.asarray(selves, dtype=np.intp)
     pairs = np.asarray(pairs, dtype=np.intp).reshape(-1, 2)
-    known = np.unique(np.concatenate([np.asarray(selves, dtype=np.intp), pairs.ravel()]))
+    sl, pl = selves.tolist(), pairs.tolist()
+    known = sorted({*sl, *pairs.ravel().tolist()})
     q = np.asarray(q_m, dtype=float)
+    ql, rl = q.tolist(), np.asarray(radii_m, dtype=float).tolist()
+    tx, ty = np.asarray(target_m, dtype=float).ravel().tolist()
+    floats = _on_floats(len(sl), len(pl), world)
+    rows = robots.tolist()
     for halvings in range(MAX_HALVINGS + 1):
-        if proximity_ok(q, radii_m, u, robots, known, world):
-            moved = q.copy()
-            moved[robots] += u
+        if _proximity_ok(ql, rl, u, rows, known, world):
             try:
-                after = merit(terms(moved, radii_m, target_m, selves, pairs, p, world, gradients=False), p.kappa)
+                if floats:  # the same terms as below (FLOAT_PATH_MAX_SELVES), without building arrays
+                    moved = list(ql)
+                    for i, (ux, uy) in zip(rows, u, strict=True):
+                        moved[i] = [ql[i][0] + ux, ql[i][1] + uy]
+                    trial = _terms_floats(moved, rl, tx, ty, sl, pl, p, world, gradients=False)
+                else:
+                    moved_m = q.copy()
+                    moved_m[robots] += u
+                    trial = terms(moved_m, radii_m, target_m, selves, pairs, p, world, gradients=False)
+                after = merit(trial, p.kappa)
             except CollisionError:
                 after = np.inf
             if after < start:
-                return SafeStep(u, halvings)
-        u = 0.5 * u
-    return SafeStep(np.zeros_like(u), MAX_HALVINGS + 1)
+                return SafeStep(np.array(u, dtype=float).reshape(-1, 2), halvings)
+        u = [(0.5 * ux, 0.5 * uy) for ux, uy in u]
+    return SafeStep(np.zeros((robots.size, 2)), MAX_HALVINGS + 1)
+
+
+def saturated(ux: float, uy: float, max_len_m: float) -> tuple[float, float]:
+    """One row ``(ux, uy)`` of :func:`saturate` on plain floats (the same operations, so the same bits)."""
+    scale = min(1.0, max_len_m / max(math.sqrt(ux * ux + uy * uy), 1e-300))
+    return (ux * scale, uy * scale)
 
 
 def proximity_ok(
@@ -291,33 +491,51 @@ def proximity_ok(
     """Would every robot's shield leave its step unchanged against the bodies the planner knows (``known``, and
     the obstacles and edge of ``world``)?
 
-    A vectorised pre-test skips the exact check where no body is near enough for the shield to bind: it can only
-    shorten a step of length L towards a body closer than margin + L / share, or towards the disc edge closer than
-    margin + L / share (shares from :mod:`~commnav_swarm.model.motion`)."""
-    lengths = np.sqrt((u * u).sum(axis=1))
-    reach = SAFETY_MARGIN_M + lengths / min(ROBOT_GAP_SHARE, STATIC_GAP_SHARE) + 1e-9
-    centers = world.obstacle_centers_m
-    for row, i in enumerate(robots):
-        if lengths[row] == 0.0:
+    A pre-test skips the exact check where no body is near enough for the shield to bind: it can only shorten a
+    step of length L towards a body closer than margin + L / share, or towards the disc edge closer than
+    margin + L / share (shares from :mod:`~commnav_swarm.model.motion`). Plain floats: a robot sees a handful of
+    bodies, where NumPy's fixed cost per call would dominate."""
+    return _proximity_ok(
+        np.asarray(q, dtype=float).tolist(),
+        np.asarray(radii, dtype=float).tolist(),
+        np.asarray(u, dtype=float).reshape(-1, 2).tolist(),
+        np.asarray(robots, dtype=np.intp).ravel().tolist(),
+        np.asarray(known, dtype=np.intp).ravel().tolist(),
+        world,
+    )
+
+
+def _proximity_ok(
+    ql: list[list[float]],
+    rl: list[float],
+    u: list,
+    robots: list[int],
+    known_l: list[int],
+    world: NavWorld,
+) -> bool:
+    """:func:`proximity_ok` on plain floats and index lists (rows of ``u`` are (ux, uy))."""
+    statics = list(world.obstacle_discs)
+    cx0, cy0 = world._disc_center
+    share = min(ROBOT_GAP_SHARE, STATIC_GAP_SHARE)
+    for (ux, uy), i in zip(u, robots, strict=True):
+        length = math.sqrt(ux * ux + uy * uy)
+        if length == 0.0:
             continue
-        others = known[known != i]
-        gaps = [np.sqrt(((q[others] - q[i]) ** 2).sum(axis=1)) - radii[others] - radii[i]]
-        if len(centers):
-            gaps.append(np.sqrt(((centers - q[i]) ** 2).sum(axis=1)) - world.obstacle_radii_m - radii[i])
-        gaps.append(np.array([world.disc_radius_m - radii[i] - float(np.linalg.norm(q[i] - world.disc_center_m))]))
-        if float(np.concatenate(gaps).min()) > reach[row]:
-            continue
-        step = (float(u[row, 0]), float(u[row, 1]))
-        taken = shielded_step(
-            (float(q[i, 0]), float(q[i, 1])),
-            float(radii[i]),
-            step,
-            [(float(q[j, 0]), float(q[j, 1]), float(radii[j])) for j in others],
-            [(float(c[0]), float(c[1]), float(r)) for c, r in zip(centers, world.obstacle_radii_m, strict=True)],
-            (float(world.disc_center_m[0]), float(world.disc_center_m[1])),
-            world.disc_radius_m,
-        )
-        if taken != step:
+        reach = SAFETY_MARGIN_M + length / share + 1e-9
+        qx, qy = ql[i]
+        ri = rl[i]
+        others = [(ql[j][0], ql[j][1], rl[j]) for j in known_l if j != i]
+        # "not gap > reach" (not "gap <= reach"): an unknown (NaN) gap takes the exact check.
+        near = not world.disc_radius_m - ri - math.hypot(qx - cx0, qy - cy0) > reach
+        if not near:
+            for ox, oy, ro in others + statics:
+                if not math.hypot(ox - qx, oy - qy) - ro - ri > reach:
+                    near = True
+                    break
+        if near and shielded_step((qx, qy), ri, (ux, uy), others, statics, (cx0, cy0), world.disc_radius_m) != (
+            ux,
+            uy,
+        ):
             return False
     return True
 
