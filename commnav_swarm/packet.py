@@ -19,7 +19,7 @@ class Packet:
     src: str
     dst: str
     msg: Message
-    snr_db: float | None = None  # as the receiver measured it, when its content is noisy (a noise receiver)
+    snr_db: float | None = None  # a delivered packet: the SNR its receiver measured [dB]
 
     @property
     def kind(self) -> str:

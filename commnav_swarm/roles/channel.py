@@ -138,8 +138,8 @@ def received(p: Packet, d: LinkDecision, env: Environment) -> Addressed:
     """A delivered packet as its receiver gets it: exact from a threshold receiver; from a noise receiver with its
     measurement content corrupted by the keyed draw of this link and step, and the SNR the receiver measured."""
     variance_m2 = env.channel.receiver.noise_variance_m2(d.snr_db)
-    if variance_m2 == 0.0:
-        return Addressed(peer=p.src, msg=p.msg)
+    if variance_m2 == 0.0:  # the SNR goes with it all the same: a receiver measures it for every packet
+        return Addressed(peer=p.src, msg=p.msg, snr_db=d.snr_db)
     n = comm_noise.displacement_m(env.scenario.seed, node_code(p.src), node_code(p.dst), d.step, variance_m2)
     msg = p.msg
     if isinstance(msg, Measurement):
