@@ -156,8 +156,9 @@ PacketMessage = Measurement | LocalEstimate | Control | Beacon | MapEstimate
 class Addressed(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True, omit_defaults=True):
     """One packet inside an Outbox (``peer`` is its destination) or an Inbox (``peer`` is its source).
 
-    In an Inbox of a noise receiver (``channel.receiver = "noise"``) ``snr_db`` is the SNR the receiver measured,
-    from which it knows the noise on the content (:mod:`commnav_swarm.model.comm_noise`); absent otherwise."""
+    In an Inbox ``snr_db`` is the SNR the receiver measured for the packet: a noise receiver knows from it the noise
+    on the content (:mod:`commnav_swarm.model.comm_noise`), a learning base learns the map from it
+    (:mod:`commnav_swarm.model.learning`). Absent in an Outbox."""
 
     peer: NodeName
     msg: PacketMessage
