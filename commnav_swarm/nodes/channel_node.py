@@ -16,7 +16,7 @@ from __future__ import annotations
 import time
 
 from commnav_swarm.keys import BASE, CHANNEL, robot_node
-from commnav_swarm.messages import Outbox, Tick
+from commnav_swarm.messages import LATE, Outbox, Tick
 from commnav_swarm.nodes.common import SETTLE_S, NodeLoop, NodeOptions, main_of
 from commnav_swarm.nodes.runtime import Inbound, Liveness
 from commnav_swarm.roles import channel
@@ -45,7 +45,7 @@ class ChannelNode(NodeLoop):
             self.route_realtime(msg, item.received_s)
         elif (msg.step, "route_down" if msg.sender == BASE else "route_up") in self.routed:
             self.rt.event(
-                "late",
+                LATE,
                 CHANNEL,
                 f"outbox of {msg.sender} for step {msg.step} arrived after its phase was routed; dropped",
                 step=msg.step,

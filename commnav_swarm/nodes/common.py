@@ -8,7 +8,7 @@ import time
 from collections.abc import Callable
 
 from commnav_swarm.keys import WORLD
-from commnav_swarm.messages import RUN_COMPLETE, Inbox, Tick
+from commnav_swarm.messages import LATE, RUN_COMPLETE, Inbox, Tick
 from commnav_swarm.nodes.inbox import InboxBuffer
 from commnav_swarm.nodes.runtime import Inbound, Liveness, NodeRuntime, Stopped
 from commnav_swarm.options import NodeOptions  # the options record lives with every other run option
@@ -157,7 +157,7 @@ class NodeLoop:
         """Publish this step's lateness measurements (if any) as a ``late`` event; forget old deadlines."""
         if self.late:
             self.rt.event(
-                "late",
+                LATE,
                 self.rt.name,
                 json.dumps({"step": step, "lateness_s": [round(x, 6) for x in self.late]}),
                 step=step,

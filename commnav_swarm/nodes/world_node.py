@@ -21,7 +21,7 @@ import time
 import msgspec
 
 from commnav_swarm.keys import BASE, CHANNEL, WORLD, node_robot, robot_node
-from commnav_swarm.messages import ROBOT_LOST, RUN_COMPLETE, RobotReport
+from commnav_swarm.messages import ROBOT_LOST, RUN_COMPLETE, TIMING, RobotReport
 from commnav_swarm.nodes.common import SETTLE_S, NodeLoop, NodeOptions, main_of
 from commnav_swarm.nodes.runtime import Inbound, Liveness
 from commnav_swarm.roles import world
@@ -197,7 +197,7 @@ class WorldNode(NodeLoop):
             self.pump_until(lambda: False, time.monotonic() + max(0.0, deadline_wall - time.time()))
             on_time = set(self.reports)
             self.rt.event(
-                "timing",
+                TIMING,
                 WORLD,
                 json.dumps(
                     {

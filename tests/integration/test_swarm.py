@@ -284,7 +284,7 @@ def test_realtime_clock_records_lateness(tmp_path: Path) -> None:
         swarm.close()
     assert code == 0, stderr[-3000:]
     assert summary["steps"] == 100 and time.monotonic() - t0 >= 3.0  # wall-clock pacing: 70 steps at 20 Hz left
-    timing = [json.loads(e.detail) for e in events(swarm.record) if e.event == "timing"]
+    timing = [json.loads(e.detail) for e in events(swarm.record) if e.event == messages.TIMING]
     assert len(timing) == 100
     assert all(isinstance(t["tick_lag_s"], float) for t in timing)
     missed = [t for t in timing if t["reports_missing"]]
