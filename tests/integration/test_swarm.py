@@ -110,14 +110,20 @@ def test_every_message_of_a_swarm_recording_validates_against_its_schema(fig3_ru
     assert validate_every_message(record) == info(record)["messages"]
 
 
-def test_recorder_drops_nothing(fig3_run) -> None:
-    """Every node says how many messages it published; the recording holds exactly that many from each."""
-    _, _, record = fig3_run
+def recorded_by_sender(record: Path) -> Counter[str]:
+    """How many messages of each sender the recording holds."""
     per_sender: Counter[str] = Counter()
     with open(record, "rb") as f:
         for schema, _channel, msg in make_reader(f).iter_messages():
             if schema.name in TYPES_BY_SCHEMA:
                 per_sender[json.loads(msg.data)["sender"]] += 1
+    return per_sender
+
+
+def test_recorder_drops_nothing(fig3_run) -> None:
+    """Every node says how many messages it published; the recording holds exactly that many from each."""
+    _, _, record = fig3_run
+    per_sender = recorded_by_sender(record)
     stopped = {e.sender: json.loads(e.detail) for e in events(record) if e.event == "stopped"}
     assert set(stopped) >= {"world", "channel", "base", "0", "1", "2", "3"}
     for sender, report in stopped.items():
@@ -135,11 +141,7 @@ def test_32_robots_in_lockstep_reproduce_the_simulator_with_a_complete_recording
     assert {k: v for k, v in summary_of(up).items() if k != "mcap"} == sim
     counts = topic_counts(record)
     assert all(counts[f"/{family}/{j}"] == 30 for family in ("tx", "rx", "report") for j in range(32))
-    per_sender: Counter[str] = Counter()
-    with open(record, "rb") as f:
-        for schema, _channel, msg in make_reader(f).iter_messages():
-            if schema.name in TYPES_BY_SCHEMA:
-                per_sender[json.loads(msg.data)["sender"]] += 1
+    per_sender = recorded_by_sender(record)
     stopped = {e.sender: json.loads(e.detail) for e in events(record) if e.event == "stopped"}
     assert set(stopped) >= {"world", "channel", "base", *map(str, range(32))}
     assert {s: per_sender[s] for s in stopped} == {s: r["published"] for s, r in stopped.items()}
