@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import inspect
 import json
 import math
 import os
@@ -371,20 +372,13 @@ def survey_bank_of(s: Scenario, channel: ChannelModel) -> learning.SampleBank:
     return bank
 
 
-def _disc_key(
-    grid_points_m: np.ndarray,
-    resolution_m: float,
-    safe_mask: np.ndarray,
-    workspace_radius_m: float,
-    obstacle_centers_m: np.ndarray,
-    obstacle_radii_m: np.ndarray,
-    required: list[tuple[np.ndarray, np.ndarray]],
-    clearance_m: float,
-) -> tuple:
-    """Every input of :func:`~commnav_swarm.model.workspace.safe_disc`, by content."""
-    arrays = [grid_points_m, safe_mask, obstacle_centers_m, obstacle_radii_m]
-    arrays += [np.asarray(a, dtype=float) for pair in required for a in pair]
-    return ("safe_disc", resolution_m, workspace_radius_m, clearance_m, len(required), _content(*arrays))
+def _disc_key(*args: Any) -> tuple:
+    """Every input of :func:`~commnav_swarm.model.workspace.safe_disc` (called with ``args``), by content."""
+    given = inspect.signature(safe_disc).bind(*args).arguments
+    arrays = [given[k] for k in ("grid_points_m", "safe_mask", "obstacle_centers_m", "obstacle_radii_m")]
+    arrays += [np.asarray(a, dtype=float) for pair in given["required"] for a in pair]
+    scalars = tuple(given[k] for k in ("resolution_m", "workspace_radius_m", "clearance_m"))
+    return ("safe_disc", *scalars, len(given["required"]), _content(*arrays))
 
 
 def _find_disc(*args: Any) -> SafeDisc | NoSafeDiscError:
