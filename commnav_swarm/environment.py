@@ -183,7 +183,7 @@ class Environment:
     @cached_property
     def belief_map_db(self) -> np.ndarray:
         """The map of :attr:`belief` over the grid [dB]: the fixed believed map, or the survey's learned map."""
-        return self.channel.believed_map_db() if self.prior_map is None else self.prior_map.maps_db[0]
+        return believed_map_db(self.channel) if self.prior_map is None else self.prior_map.maps_db[0]
 
     @cached_property
     def workspace_cells(self) -> np.ndarray:
