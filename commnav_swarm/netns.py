@@ -215,31 +215,6 @@ class NetnsDeployment:
         host.processes.append(process)
         return host
 
-    def delay(self, label: str, one_way_ms: float) -> bool:
-        """Add ``one_way_ms`` of delay to everything host ``label`` sends (``tc netem``); False where the kernel
-        has no netem queueing discipline (the test then runs without it)."""
-        done = subprocess.run(
-            [
-                "ip",
-                "netns",
-                "exec",
-                self.hosts[label].name,
-                "tc",
-                "qdisc",
-                "add",
-                "dev",
-                "eth0",
-                "root",
-                "netem",
-                "delay",
-                f"{one_way_ms}ms",
-            ],
-            capture_output=True,
-            check=False,
-            timeout=30,
-        )
-        return done.returncode == 0
-
     def teardown(self) -> None:
         for h in self.hosts.values():
             for process in h.processes:

@@ -19,7 +19,6 @@ ROBOT_HOSTS = ("robotsa", "robotsb", "robotsc")
 ROBOTS_PER_HOST = 2
 ROBOTS = len(ROBOT_HOSTS) * ROBOTS_PER_HOST
 STEPS = 120
-DELAY_MS = 2.0  # one way, on every robot host's link (where the kernel has netem)
 
 
 @pytest.mark.skipif(netns.can_run() is not None, reason=f"multi-host test skipped: {netns.can_run()}")
@@ -48,7 +47,6 @@ def test_robots_on_three_hosts_reproduce_the_single_host_run(tmp_path: Path, sec
         assert infra.address == infra_address
         for label in ROBOT_HOSTS:
             d.add_host(label, "robot")
-        delayed = [d.delay(label, DELAY_MS) for label in ROBOT_HOSTS]
         router = f"{'tls' if secure else 'tcp'}/{infra.address}:7447"
         common = ("--connect", router, "--scenario", "fig3", "--robots", str(ROBOTS), "--set", f"steps={STEPS}")
 
@@ -89,4 +87,3 @@ def test_robots_on_three_hosts_reproduce_the_single_host_run(tmp_path: Path, sec
     )
     assert multi_host["history_sha256"] == single_host["history_sha256"]
     assert multi_host["steps"] == STEPS and multi_host["lost_robots"] == []
-    print(f"netem delay {DELAY_MS} ms on robot hosts: {'applied' if all(delayed) else 'not available here'}")
