@@ -1,13 +1,19 @@
 """In-process performance of the core: µs per simulator step, and ∇φ against a plain-Python double loop.
 
-Run: ``python bench/bench_core.py``. Prints figures measured in this run only (the machine is shared and noisy, so
-every figure is the best of several repeats and every ratio compares numbers from the same run).
+Run: ``python bench/bench_core.py [--breakdown]``. Prints figures measured in this run only (the machine is shared and
+noisy, so every figure is the best of several repeats and every ratio compares numbers from the same run).
+``--breakdown`` also prints where a step's time goes, by phase of the step (the share of each role call under
+``cProfile``, whose own overhead inflates the many small calls a little; the shares, not the absolute figures, are
+the result), for the presets a Fig.-6 sweep runs.
 Goals (issues 2 and 12): fig3 ≤ 150 µs per step; ∇φ at N = 256, M = 5: ≤ 2 ms and ≥ 15× the double loop.
 """
 
 from __future__ import annotations
 
+import argparse
+import cProfile
 import math
+import pstats
 import time
 
 import numpy as np
@@ -110,6 +116,60 @@ def step_figures() -> None:
     print("goal for fig3 (centralized): ≤ 150 µs/step")
 
 
+PHASES = (
+    ("world: tick and advance", "roles/world.py", ("tick", "advance")),
+    ("robots: sense (measure, local filter)", "roles/robot.py", ("sense",)),
+    ("channel proxy: route up and down (SNR, decisions)", "roles/channel.py", ("route_up", "route_down")),
+    ("base: fusion (filter)", "model/filter.py", ("fuse_channel_filters", "update", "predict_for_step")),
+    ("base: controller (observe, ∇φ, checks)", "roles/base.py", ("_controls",)),
+    ("robots: decentralized controller", "roles/robot.py", ("_decentralized_control",)),
+    ("robots: act (shield, search, report)", "roles/robot.py", ("act",)),
+    ("summary and history digest", "history.py", ("finish",)),
+)
+"""Phases of a step, each the cumulative time of role functions (file, names). The robots' act includes their
+decentralized controller, and the base's fusion is counted where the base calls it (the robots' own filter updates are
+in sense); the remainder is the in-process bus, the history observer and the loop."""
+
+
+def breakdown_figures(steps: int = 1000) -> None:
+    """Where a step's time goes, by phase (see PHASES), for fig4 in both modes (the presets of a Fig.-6 sweep)."""
+    print(f"where a step's time goes (fig4, {steps} steps, shares under cProfile):")
+    for mode in ("centralized", "decentralized"):
+        scn, env = prepare("fig4", [f"steps={steps}", f"mode={mode}"])
+        sim.run(scn, env)  # warm: the setup cache and first-call costs
+        prof = cProfile.Profile()
+        prof.runcall(sim.run, scn, env)
+        stats = pstats.Stats(prof).stats  # (file, line, name) → (calls, ncalls, tottime, cumtime, callers)
+        total = sum(v[2] for v in stats.values())
+
+        def cum(suffix: str, names: tuple[str, ...], base_only: bool = False, stats: dict = stats) -> float:
+            out = 0.0
+            for (file, _line, name), (_cc, _nc, _tt, ct, callers) in stats.items():
+                if not file.endswith(suffix) or name not in names:
+                    continue
+                if base_only:  # only the calls made from the base role
+                    out += sum(c[3] for (cf, _l, _n), c in callers.items() if cf.endswith("roles/base.py"))
+                else:
+                    out += ct
+            return out
+
+        figures = {}
+        for label, suffix, names in PHASES:
+            figures[label] = cum(suffix, names, base_only=label.startswith("base: fusion"))
+        act = figures["robots: act (shield, search, report)"] - figures["robots: decentralized controller"]
+        figures["robots: act (shield, search, report)"] = act
+        rest = total - sum(figures.values())
+        print(f"  {mode}: {total / steps * 1e6:.0f} µs per step under cProfile")
+        for label, t in (*figures.items(), ("in-process bus, history observer, loop", rest)):
+            if t > 0:
+                print(f"    {t / total:6.1%}  {label}")
+
+
 if __name__ == "__main__":
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--breakdown", action="store_true", help="also print where a step's time goes, by phase")
+    args = parser.parse_args()
     step_figures()
     gradient_figures()
+    if args.breakdown:
+        breakdown_figures()

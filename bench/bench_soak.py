@@ -131,7 +131,9 @@ def recorded_events(record: Path) -> list[m.NodeEvent]:
     return out
 
 
-def lockstep_soak(steps: int, rss_from: int, robots: int, tmp: Path, check_digest: bool) -> None:
+def lockstep_soak(
+    steps: int, rss_from: int, robots: int, tmp: Path, check_digest: bool, rss_csv: Path | None = None
+) -> None:
     record = tmp / "soak.mcap"
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     args = ("--scenario", "fig3", "--robots", str(robots), "--steps", str(steps))
@@ -162,6 +164,11 @@ def lockstep_soak(steps: int, rss_from: int, robots: int, tmp: Path, check_diges
     for k, rss in samples:
         for name, v in rss.items():
             series.setdefault(name, []).append((k, v))
+    if rss_csv is not None:  # every sample, for a plot of where a node grew
+        with open(rss_csv, "w") as f:
+            f.write("step,node,rss_mb\n")
+            f.writelines(f"{k},{name},{v:.2f}\n" for k, rss in samples for name, v in sorted(rss.items()))
+        print(f"  RSS samples written to {rss_csv}")
     worst = None
     for name in sorted(series, key=lambda n: (not n.isdigit(), n.zfill(3))):
         points = series[name]
@@ -255,12 +262,13 @@ def main() -> None:
     parser.add_argument("--kills", type=int, default=5, help="real-time run: SIGKILL + restart cycles (0 skips it)")
     parser.add_argument("--kill-every-s", type=float, default=8.0)
     parser.add_argument("--realtime-steps", type=int, default=400)
+    parser.add_argument("--rss-csv", type=Path, help="write every RSS sample of the lockstep soak to this CSV")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         if args.kills:
             realtime_kills(args.realtime_steps, args.kills, args.robots, args.kill_every_s, Path(tmp))
         if args.steps:
-            lockstep_soak(args.steps, args.rss_from, args.robots, Path(tmp), args.check_digest)
+            lockstep_soak(args.steps, args.rss_from, args.robots, Path(tmp), args.check_digest, args.rss_csv)
 
 
 if __name__ == "__main__":

@@ -140,8 +140,7 @@ class Keys:
         expected = keyspace.sender_of(relative)
         if expected is not None and msg.sender != expected:
             return "sender_mismatch", f"{type(msg).__name__} on {key} from {msg.sender!r}, expected {expected!r}"
-        named = [parts[1]] if len(parts) == 2 else []
-        problem = _robots_in_range([*named, *_robot_fields(msg)], robots)
+        problem = _robots_in_range([parts[1]] if len(parts) == 2 else [], robots) or _robot_ids_in_range(msg, robots)
         if problem is not None:
             return problem
         if isinstance(msg, Outbox | Inbox):
@@ -209,12 +208,22 @@ def _direction_ok(direction: str, author: str, addressee: str, outgoing: bool) -
     return addressee == BROADCAST if outgoing else addressee.isdigit()
 
 
-def _robot_fields(msg: Message) -> list[str]:
-    """Every robot id a message names (its robot, its neighbours, the connected set, the roster)."""
-    ids = [getattr(msg, "robot", None)]
-    for name in ("neighbours", "connected", "robots"):
-        ids.extend(getattr(msg, name, ()))
-    return [str(j) for j in ids if j is not None]
+ROBOT_FIELDS = ("neighbours", "connected", "robots")
+"""The fields of a message that hold robot ids, besides ``robot``."""
+
+
+def _robot_ids_in_range(msg: Message, robots: int) -> tuple[str, str] | None:
+    """The first robot id a message names (its robot, its neighbours, the connected set, the roster) that is not
+    below ``robots``, as a rejection; None if there is none. The ids are integers (their types say so), so this is
+    the check :func:`_robots_in_range` makes of a key's robot, without turning every id into a string."""
+    robot = getattr(msg, "robot", None)
+    if robot is not None and robot >= robots:
+        return "unknown_robot", f"robot {robot} is not one of the {robots} robots"
+    for name in ROBOT_FIELDS:
+        ids = getattr(msg, name, ())
+        if ids and max(ids) >= robots:
+            return "unknown_robot", f"robot {max(ids)} is not one of the {robots} robots"
+    return None
 
 
 def _map_error(msg: MapEstimate) -> tuple[str, str] | None:

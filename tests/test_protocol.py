@@ -72,3 +72,27 @@ def test_the_access_rules_are_the_table_s_publications_and_subscriptions() -> No
 
 def test_history_codes_are_the_packet_table_order() -> None:
     assert tuple(p.kind for p in PACKETS) == KINDS == ("meas", "info", "ctrl", "beacon", "map")  # hashed: append only
+
+
+@pytest.mark.parametrize(
+    ("key", "msg"),
+    [
+        (
+            KEYS_.tick,
+            m.Tick(step=1, sender="world", t_s=0.1, target_m=(0, 0), robots=(0, 4), positions_m=((0, 0),) * 2),
+        ),
+        (
+            KEYS_.report(1),
+            m.RobotReport(step=1, sender="1", robot=1, position_m=(0, 0), controlled=True, neighbours=(0, 7)),
+        ),
+        (
+            KEYS_.report(5),
+            m.RobotReport(step=1, sender="5", robot=5, position_m=(0, 0), controlled=True, neighbours=()),
+        ),
+    ],
+)
+def test_a_robot_id_outside_the_swarm_is_rejected_wherever_it_is_named(key: str, msg: m.Message) -> None:
+    with pytest.raises(m.RejectedMessage) as caught:
+        KEYS_.accept(key, m.encode(msg), 4)
+    assert caught.value.reason == "unknown_robot"
+    assert KEYS_.accept(key, m.encode(msg), 8) == msg  # the same message is valid in a swarm of 8

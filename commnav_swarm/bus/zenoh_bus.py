@@ -124,22 +124,26 @@ class Inlet:
     callback thread and no queue hand-off between Zenoh and the node (that hop cost ~20 µs of CPU per message).
 
     :meth:`take` never blocks; :meth:`wait` blocks (with the GIL released) until a sample arrives — a real one or a
-    wake-up from :meth:`ZenohBus.wake` — and returns it, or None for a wake-up."""
+    wake-up from :meth:`ZenohBus.wake` — and returns it, or None for a wake-up. Only a ``stamped`` inlet reads the
+    samples' publish times (the recorder's); the others leave them None, since converting a Zenoh timestamp costs
+    more than decoding a small message."""
 
-    def __init__(self, session: zenoh.Session, pattern: str) -> None:
+    def __init__(self, session: zenoh.Session, pattern: str, stamped: bool = False) -> None:
         self.pattern = pattern
         self.wake_key = wake_key(pattern)
+        self.stamped = stamped
         self._sub = session.declare_subscriber(pattern, zenoh.handlers.FifoChannel(INLET_CAPACITY))
         self.received = 0
 
-    @staticmethod
-    def _unpack(sample: zenoh.Sample) -> tuple[str, bytes, int | None] | None:
+    def _unpack(self, sample: zenoh.Sample) -> tuple[str, bytes, int | None] | None:
         if sample.kind != zenoh.SampleKind.PUT:
             return None
-        attachment = sample.attachment
-        if attachment is not None and attachment.to_bytes() == WAKE and not sample.payload.to_bytes():
-            return None
-        return str(sample.key_expr), sample.payload.to_bytes(), timestamp_ns(sample)
+        payload = sample.payload.to_bytes()
+        if not payload:
+            attachment = sample.attachment
+            if attachment is not None and attachment.to_bytes() == WAKE:
+                return None
+        return str(sample.key_expr), payload, timestamp_ns(sample) if self.stamped else None
 
     def take(self) -> tuple[str, bytes, int | None] | None:
         """The next waiting sample as (key, payload, publish time ns), skipping wake-ups; None if none is waiting."""
@@ -252,9 +256,10 @@ class ZenohBus:
             self.published += 1
         self.session.put(expr, data, congestion_control=zenoh.CongestionControl.BLOCK)
 
-    def inlet(self, pattern: str) -> Inlet:
-        """A FIFO subscription on ``pattern`` drained by the caller (:class:`Inlet`)."""
-        inlet = Inlet(self.session, pattern)
+    def inlet(self, pattern: str, stamped: bool = False) -> Inlet:
+        """A FIFO subscription on ``pattern`` drained by the caller (:class:`Inlet`; ``stamped``: with publish
+        times)."""
+        inlet = Inlet(self.session, pattern, stamped)
         self._keep.append(inlet)
         return inlet
 

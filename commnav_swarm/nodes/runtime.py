@@ -40,11 +40,11 @@ from commnav_swarm.protocol.names import role_of
 
 @dataclass(frozen=True, slots=True)
 class Inbound:
-    """A decoded, validated message with where and when it arrived."""
+    """A decoded, validated message with where and when (wall clock) it arrived. Its publish time is not read: only
+    the recorder's raw samples carry one (:class:`RawSample`)."""
 
     key: str
     msg: Message
-    publish_ns: int | None
     received_s: float
 
 
@@ -195,7 +195,7 @@ class NodeRuntime:
     def subscribe(self, pattern: str, raw: bool = False) -> None:
         """An inlet on ``pattern`` (relative to the swarm's prefix); ``raw``: hand its samples over undecoded."""
         assert self.bus is not None and self.waker is not None
-        inlet = self.bus.inlet(f"{self.keys.prefix}/{pattern}")
+        inlet = self.bus.inlet(f"{self.keys.prefix}/{pattern}", stamped=raw)  # only raw samples keep publish times
         self.inlets[pattern] = inlet
         if raw:
             self.raw.add(pattern)
@@ -230,13 +230,13 @@ class NodeRuntime:
             return None
         if relative.split("/", 1)[0] in self.relaying:
             self._relay(Relayed(key=relative, json=msgspec.Raw(payload)), len(payload))
-        return Inbound(key, msg, publish_ns, time.time())
+        return Inbound(key, msg, time.time())
 
     def _take(self) -> Inbound | RawSample | Liveness | None:
         """The next input that is already here: liveliness first, then every inlet but the one a blocking wait
         returned from, then that wait's sample (so a tick that woke the node is handled after what preceded it on
         other keys), then the rest."""
-        with contextlib.suppress(queue.Empty):
+        if not self.side.empty():  # only this thread takes from it, so it stays non-empty
             return self.side.get_nowait()
         held = self._held
         for pattern, inlet in self.inlets.items():
