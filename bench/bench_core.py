@@ -117,18 +117,34 @@ def step_figures() -> None:
 
 
 PHASES = (
-    ("world: tick and advance", "roles/world.py", ("tick", "advance")),
-    ("robots: sense (measure, local filter)", "roles/robot.py", ("sense",)),
-    ("channel proxy: route up and down (SNR, decisions)", "roles/channel.py", ("route_up", "route_down")),
-    ("base: fusion (filter)", "model/filter.py", ("fuse_channel_filters", "update", "predict_for_step")),
-    ("base: controller (observe, ∇φ, checks)", "roles/base.py", ("_controls",)),
-    ("robots: decentralized controller", "roles/robot.py", ("_decentralized_control",)),
-    ("robots: act (shield, search, report)", "roles/robot.py", ("act",)),
-    ("summary and history digest", "history.py", ("finish",)),
-)
-"""Phases of a step, each the cumulative time of role functions (file, names). The robots' act includes their
-decentralized controller, and the base's fusion is counted where the base calls it (the robots' own filter updates are
-in sense); the remainder is the in-process bus, the history observer and the loop."""
+    # (label, file of the functions, their names, only calls made from this file or None, a phase nested inside)
+    ("world: tick and advance", "roles/world.py", ("tick", "advance"), None, None),
+    ("robots: sense (measure, local filter)", "roles/robot.py", ("sense",), None, None),
+    ("channel proxy: route up and down (SNR, decisions)", "roles/channel.py", ("route_up", "route_down"), None, None),
+    ("base: fusion (filter)", "model/filter.py", ("fuse_channel_filters", "update", "predict_for_step"),
+     "roles/base.py", None),
+    ("base: controller (observe, ∇φ, checks)", "roles/base.py", ("_controls",), None, None),
+    ("robots: decentralized controller", "roles/robot.py", ("_decentralized_control",), None, None),
+    ("robots: act (shield, search, report)", "roles/robot.py", ("act",), None, "robots: decentralized controller"),
+    ("summary and history digest", "history.py", ("finish",), None, None),
+)  # fmt: skip
+"""Phases of a step, each the cumulative time of role functions. The base's fusion counts only the filter calls
+made by the base (the robots' own filter updates are in sense); the robots' act excludes their controller, a phase
+of its own. The remainder is the in-process bus, the history observer and the loop."""
+
+
+def phase_seconds(stats: dict, suffix: str, names: tuple[str, ...], caller: str | None) -> float:
+    """Cumulative seconds of the functions ``names`` of the file ending ``suffix`` in pstats ``stats`` (only their
+    calls from the file ending ``caller``, if given)."""
+    out = 0.0
+    for (file, _line, name), (_cc, _nc, _tt, cumulative, callers) in stats.items():
+        if not file.endswith(suffix) or name not in names:
+            continue
+        if caller is None:
+            out += cumulative
+        else:
+            out += sum(c[3] for (cf, _l, _n), c in callers.items() if cf.endswith(caller))
+    return out
 
 
 def breakdown_figures(steps: int = 1000) -> None:
@@ -141,23 +157,10 @@ def breakdown_figures(steps: int = 1000) -> None:
         prof.runcall(sim.run, scn, env)
         stats = pstats.Stats(prof).stats  # (file, line, name) → (calls, ncalls, tottime, cumtime, callers)
         total = sum(v[2] for v in stats.values())
-
-        def cum(suffix: str, names: tuple[str, ...], base_only: bool = False, stats: dict = stats) -> float:
-            out = 0.0
-            for (file, _line, name), (_cc, _nc, _tt, ct, callers) in stats.items():
-                if not file.endswith(suffix) or name not in names:
-                    continue
-                if base_only:  # only the calls made from the base role
-                    out += sum(c[3] for (cf, _l, _n), c in callers.items() if cf.endswith("roles/base.py"))
-                else:
-                    out += ct
-            return out
-
-        figures = {}
-        for label, suffix, names in PHASES:
-            figures[label] = cum(suffix, names, base_only=label.startswith("base: fusion"))
-        act = figures["robots: act (shield, search, report)"] - figures["robots: decentralized controller"]
-        figures["robots: act (shield, search, report)"] = act
+        figures = {label: phase_seconds(stats, suffix, names, caller) for label, suffix, names, caller, _ in PHASES}
+        for label, *_, nested in PHASES:
+            if nested is not None:
+                figures[label] -= figures[nested]
         rest = total - sum(figures.values())
         print(f"  {mode}: {total / steps * 1e6:.0f} µs per step under cProfile")
         for label, t in (*figures.items(), ("in-process bus, history observer, loop", rest)):

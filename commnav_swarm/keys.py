@@ -213,17 +213,14 @@ ROBOT_FIELDS = ("neighbours", "connected", "robots")
 
 
 def _robot_ids_in_range(msg: Message, robots: int) -> tuple[str, str] | None:
-    """The first robot id a message names (its robot, its neighbours, the connected set, the roster) that is not
-    below ``robots``, as a rejection; None if there is none. The ids are integers (their types say so), so this is
-    the check :func:`_robots_in_range` makes of a key's robot, without turning every id into a string."""
+    """The rejection of the first robot id a message names (its robot, its neighbours, the connected set, the
+    roster) that is not one of ``robots``; None if every one is. The ids are integers (their types say so), so they are
+    compared as they are."""
     robot = getattr(msg, "robot", None)
-    if robot is not None and robot >= robots:
-        return "unknown_robot", f"robot {robot} is not one of the {robots} robots"
+    ids = [] if robot is None else [robot]
     for name in ROBOT_FIELDS:
-        ids = getattr(msg, name, ())
-        if ids and max(ids) >= robots:
-            return "unknown_robot", f"robot {max(ids)} is not one of the {robots} robots"
-    return None
+        ids.extend(getattr(msg, name, ()))
+    return _first_unknown_robot(ids, robots)
 
 
 def _map_error(msg: MapEstimate) -> tuple[str, str] | None:
@@ -243,7 +240,11 @@ def _positive_definite(Y: tuple[tuple[float, float], tuple[float, float]]) -> bo
 
 
 def _robots_in_range(nodes: list[str], robots: int) -> tuple[str, str] | None:
-    for node in nodes:
-        if node.isdigit() and int(node) >= robots:
-            return "unknown_robot", f"robot {node} is not one of the {robots} robots"
-    return None
+    """The rejection of the first robot among node names (a key's or a packet's peer) that is not one of ``robots``."""
+    return _first_unknown_robot([int(node) for node in nodes if node.isdigit()], robots)
+
+
+def _first_unknown_robot(ids: list[int], robots: int) -> tuple[str, str] | None:
+    """The one ``unknown_robot`` rejection: the first id that is not below ``robots``, or None."""
+    unknown = next((j for j in ids if j >= robots), None)
+    return None if unknown is None else ("unknown_robot", f"robot {unknown} is not one of the {robots} robots")

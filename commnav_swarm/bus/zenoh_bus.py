@@ -125,8 +125,8 @@ class Inlet:
 
     :meth:`take` never blocks; :meth:`wait` blocks (with the GIL released) until a sample arrives — a real one or a
     wake-up from :meth:`ZenohBus.wake` — and returns it, or None for a wake-up. Only a ``stamped`` inlet reads the
-    samples' publish times (the recorder's); the others leave them None, since converting a Zenoh timestamp costs
-    more than decoding a small message."""
+    samples' publish times (the recorder's, which writes them); the others leave them None rather than convert a
+    timestamp per sample that nothing reads."""
 
     def __init__(self, session: zenoh.Session, pattern: str, stamped: bool = False) -> None:
         self.pattern = pattern
