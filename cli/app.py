@@ -459,7 +459,7 @@ def paper(
 
     from commnav_swarm.analysis.claims import MIN_RUNS
     from commnav_swarm.analysis.executors import open_executor
-    from commnav_swarm.analysis.paper import check_options, few_runs_warning, make_paper
+    from commnav_swarm.analysis.paper import check_options, claim_label, few_runs_warning, make_paper, margin_text
 
     overrides = tuple(set_ or ())
     check_options(runs, steps, overrides)  # before the folder is made
@@ -487,8 +487,8 @@ def paper(
 
         found = make_paper(out, runs, steps, on_progress=progress, executor=runner, seed=seed, overrides=overrides)
     for c in found:
-        typer.echo(f"Fig. {c['figure']}{' (' + c['multipath'] + ')' if 'multipath' in c else ''}: {c['verdict']}")
-    typer.echo(f"wrote fig3.png … fig9.png, fig6.csv, fig9.csv, claims.json and README.md to {out}")
+        typer.echo(f"{claim_label(c)} [{c['operating_point']}, margin {margin_text(c)}]: {c['verdict']}")
+    typer.echo(f"wrote the figures (fig3.png … fig9.png and _constrained), claims.json and README.md to {out}")
 
 
 NODE_CERTS = Path("/etc/commnav/certs")
@@ -686,6 +686,12 @@ def print_summary(s: dict[str, Any]) -> None:
         f"converged at step {converged}" if converged is not None else "not converged within the run",
         f"· shield activations {shield}",
     )
+    point = s.get("operating_point") or {}
+    if point.get("regime") is not None:
+        console.print(
+            f"operating point: {point['regime']} (settled margin {point['margin_db']:.1f} dB above γ_t; a still robot "
+            f"there loses {100 * point['rayleigh_loss']:.1f} % of its packets under Rayleigh fading)"
+        )
     console.print(f"history sha256 {s['history_sha256']}")
 
 

@@ -321,6 +321,7 @@ def summary(h: History) -> dict[str, Any]:
     searching = (~h.controlled & h.alive).sum(axis=0) if s.mode == "centralized" else np.zeros(h.robots, int)
     lost = sorted({int(e.node) for e in h.events if e.event == ROBOT_LOST and e.sender == WORLD and e.node.isdigit()})
     map_rmse = [rmse for _, rmse in map_errors_db(h, every=False)]
+    margin = metrics.uplink_margin_db(h.uplink_mean_snr_db(), s.channel.base_threshold_db)
     return {
         "scenario": s.name,
         "mode": s.mode,
@@ -339,7 +340,8 @@ def summary(h: History) -> dict[str, Any]:
         "connected_fraction_alive": _floats(alive_only),
         "min_clearance_m": clearance,
         "min_disc_margin_m": disc_margin,
-        "uplink_margin_db": metrics.uplink_margin_db(h.uplink_mean_snr_db(), s.channel.base_threshold_db),
+        "uplink_margin_db": margin,
+        "operating_point": metrics.operating_point(margin["median"]),
         "rmse_m": metrics.estimation_rmse_m(h.estimate_m, h.target_m),
         "convergence_step": metrics.convergence_step(errors, r_s),
         "time_avg_sweet_spot_error_m": metrics.time_averaged_error_m(errors),

@@ -37,6 +37,8 @@ target then; q_j[k+1] is where step k's move took the robot):
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 CONVERGENCE_SHARE = 0.05
@@ -162,6 +164,29 @@ def uplink_margin_db(mean_snr_db: np.ndarray, threshold_db: float) -> dict[str, 
         out["median"].append(float(np.median(known)) if known.size else None)
         out["p5"].append(float(np.percentile(known, MARGIN_PERCENTILE)) if known.size else None)
     return out
+
+
+CONSIDERABLE_LOSS = 0.05
+"""A "considerable" loss of connectivity (Fig. 6's word), as a share of the time or of the packets."""
+
+
+def operating_point(margin_median_db: list[float | None]) -> dict[str, Any]:
+    """Which regime the run is in: ``margin_db``, the median over the robots of their settled margins
+    (:func:`uplink_margin_db`'s medians); ``rayleigh_loss``, the share of packets a still robot at that margin loses
+    under Rayleigh fading (K = 0, the worst case Figs. 6 and 9 sweep); ``regime`` "constrained" where that loss is
+    :data:`CONSIDERABLE_LOSS` or more (margin ≲ 12.9 dB: there the communication constraint binds and fading
+    costs connectivity), else "wide". It is a property of where the robots settle, not of the run's own multipath
+    model, so a run without fading and its faded sibling share a regime. None where no robot was alive."""
+    known = [m for m in margin_median_db if m is not None]
+    if not known:
+        return {"margin_db": None, "rayleigh_loss": None, "regime": None}
+    margin = float(np.median(known))
+    loss = float(-np.expm1(-(10.0 ** (-margin / 10.0))))
+    return {
+        "margin_db": margin,
+        "rayleigh_loss": loss,
+        "regime": "constrained" if loss >= CONSIDERABLE_LOSS else "wide",
+    }
 
 
 def still_robot_loss_probability(margin_db: np.ndarray | float, k_factor: float) -> np.ndarray:

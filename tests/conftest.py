@@ -24,6 +24,7 @@ SUMMARY_KEYS = {
     "min_clearance_m",
     "min_disc_margin_m",
     "uplink_margin_db",
+    "operating_point",
     "rmse_m",
     "history_sha256",
 }

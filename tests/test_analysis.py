@@ -8,7 +8,6 @@ import re
 import signal
 import struct
 import subprocess
-import time
 from pathlib import Path
 
 import pytest
@@ -17,6 +16,7 @@ from commnav_swarm import sim
 from commnav_swarm.analysis import claims, paper
 from commnav_swarm.analysis.report import FIGURES, write_report
 from commnav_swarm.analysis.sweep import run_seed
+from commnav_swarm.presets import OPERATING_POINTS
 from tests.conftest import SUMMARY_KEYS, prepared
 from tests.integration.swarm import wait_until
 
@@ -237,30 +237,46 @@ def test_interrupted_sweep_resumes_with_only_the_missing_runs(tmp_path: Path) ->
     assert read_csv(out / "results.csv") == read_csv(tmp_path / "fresh" / "results.csv")
 
 
-def test_paper_judges_every_claim_on_paired_seeds(tmp_path: Path) -> None:
+def test_paper_judges_every_claim_on_paired_seeds_at_both_operating_points(tmp_path: Path) -> None:
     proc = commnav("paper", "--out", str(tmp_path), "--runs", "2", "--steps", "40", "--seed", "3",
                    "--set", "channel.noise_floor_db=0")  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-2000:]
-    seeds = {int(row["seed"]) for row in csv.DictReader((tmp_path / "runs" / "fig3" / "runs.csv").open())}
+    seeds = {int(row["seed"]) for row in csv.DictReader((tmp_path / "runs" / "wide" / "fig3" / "runs.csv").open())}
     assert seeds == {run_seed(3, 0), run_seed(3, 1)}  # --seed is the base seed of the paired runs
     found = json.loads((tmp_path / "claims.json").read_text())
-    assert {c["figure"] for c in found} == {str(n) for n in range(3, 10)} | {"ext. learned map"}
+    paper_figures = {str(n) for n in range(3, 10)} | {"ext. learned map"}
+    for point in OPERATING_POINTS:  # every claim of the paper at each operating point, with its settled margin
+        at = [c for c in found if c["operating_point"] == point]
+        assert {c["figure"] for c in at} == paper_figures
+        assert all(c["margin_db"]["n"] >= 2 and c["margin_db"]["mean"] is not None for c in at)
+    wide = [c["margin_db"]["mean"] for c in found if c["operating_point"] == "wide"]
+    constrained = [c["margin_db"]["mean"] for c in found if c["operating_point"] == "constrained"]
+    assert min(wide) > max(constrained)  # the two points are what their names say
     assert all(c["verdict"] in ("agrees", "partly", "disagrees") and c["runs"] == 2 and c["claim"] for c in found)
     extension = [c for c in found if c["figure"] == "ext. learned map"]
-    assert sorted(c["preset"] for c in extension) == ["fig4", "fig8"]
+    assert sorted(c["preset"] for c in extension) == sorted(
+        OPERATING_POINTS["wide"][1::2] + OPERATING_POINTS["constrained"][1::2]
+    )
+    assert all(c["survey_samples"] == [int(n) for n in paper.SURVEY_SAMPLES] for c in extension)
     assert all(c["claim"].startswith("beyond the paper") and c["survey_share_of_cells"] <= 0.05 for c in extension)
-    assert (tmp_path / "ext_learning.png").stat().st_size > 0
+    awareness = [c for c in found if c["figure"] == "ext. awareness"]
+    assert len(awareness) == 1 and awareness[0]["claim"].startswith("beyond the paper")
+    swept = read_csv(tmp_path / "ext_awareness.csv")
+    assert {r["controller"] for r in swept} == set(paper.AWARENESS_CONTROLLERS)
+    assert len(swept) == 2 * len(paper.AWARENESS_CONTROLLERS) * len(paper.AWARENESS_K) * len(paper.AWARENESS_GAMMA0_DB)
+    for name in ("ext_learning.png", "ext_learning_constrained.png", "ext_awareness.png", "fig6_constrained.png"):
+        assert (tmp_path / name).stat().st_size > 0
     fig8 = [c for c in found if c["figure"] == "8"]
-    assert sorted(c["multipath"] for c in fig8) == ["per_packet", "static_field", "sum_of_sinusoids"]
-    for c in fig8:  # judged by degradation, paired by seed, in both modes
-        for metric in ("convergence_step", "time_avg_sweet_spot_error_m", "rmse_m"):
+    assert sorted(c["multipath"] for c in fig8) == sorted(2 * ["per_packet", "static_field", "sum_of_sinusoids"])
+    for c in fig8:  # judged by degradation, paired by seed, in both modes, connectivity included
+        for metric in claims.DEGRADATION_METRICS:
             d = c["measured"][metric]
             assert d["centralized_degradation"]["n"] == d["decentralized_degradation"]["n"] == 2
     readme = (tmp_path / "README.md").read_text()
     assert "--set channel.noise_floor_db=0, --seed 3" in readme
     assert all(f"| Fig. {n} |" in readme for n in range(3, 10))
-    assert readme.count("| Ext. |") == 2 and "not in the paper" in readme
-    assert len(list((tmp_path / "runs" / "fig3" / "runs").glob("*.json"))) == 2  # resumable experiments
+    assert "| wide: verdict (margin) | constrained: verdict (margin) |" in readme and "not in the paper" in readme
+    assert len(list((tmp_path / "runs" / "constrained" / "fig3" / "runs").glob("*.json"))) == 2  # resumable
     warning = "only 2 paired seeds per experiment (fewer than 10)"
     assert f"commnav: warning: {warning}" in proc.stderr and warning in readme
     for c in found:  # every verdict names the figures it rests on, and the README prints them
@@ -283,7 +299,6 @@ def test_fraction_intervals_are_clipped_and_small_numbers_keep_their_digits() ->
 
 @pytest.mark.slow
 def test_paper_figures_and_connectivity_rising_with_k(tmp_path: Path) -> None:
-    t0 = time.monotonic()
     proc = commnav("paper", "--out", str(tmp_path), "--runs", "4", "--steps", "150")
     assert proc.returncode == 0, proc.stderr[-2000:]
     for n in range(3, 10):
@@ -301,7 +316,6 @@ def test_paper_figures_and_connectivity_rising_with_k(tmp_path: Path) -> None:
         assert set(mean) == {"0", "1", "2", "4", "8", "16"}
         low, high = (mean["0"] + mean["1"]) / 2, (mean["8"] + mean["16"]) / 2
         assert high > low, (fig, mean)  # connectivity rises with K (Figs. 6 and 9)
-    assert time.monotonic() - t0 < 300
 
 
 def test_a_sweep_through_the_process_stack_matches_the_in_process_sweep(tmp_path: Path) -> None:

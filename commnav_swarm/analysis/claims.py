@@ -17,21 +17,32 @@ nested one), so a reader of ``claims.json`` or the README sees the very numbers 
   with the perfect map of Fig. 3 (paired difference significantly > 0).
 * Fig. 5 (map mismatch): inside the safe disc, some of the cells the base believes safe are below γ_t in truth (mean
   share significantly > 0).
-* Figs. 6 and 9 (connectivity against K): connectivity at the largest K exceeds that at K = 0 (paired,
-  significant); and, for Fig. 6 only, connectivity at K = 0 is lost "considerably" (at least 5 % of the time). A
-  gain of the claimed sign that is not significant makes "partly", never "agrees".
-* Fig. 8 (decentralized is more robust to map uncertainty): for each metric — convergence step, time-averaged
-  sweet-spot error, estimation RMSE — the degradation from perfect to noisy map (noisy − perfect, per seed) is
-  compared between the modes (centralized − decentralized, per seed). "agrees": decentralized degrades
-  significantly less on at least one metric and significantly more on none; "disagrees": significantly more on at
-  least one and less on none; "partly" otherwise. Judged under each multipath model; connectivity is reported
-  beside it.
-* Extension "learned map" (beyond the paper, issue of learned knowledge): a map learned by the base from a small
-  site survey (at most ``SMALL_SURVEY_SHARE`` of the map cells) and the packets keeps the robots as connected and
-  tracks as well as the reference map (the exact map where one can be planned with, else the map of the mean SNR the
-  paper's base is given). Parts: the paired difference learned − reference of the mean connected fraction is not
-  significantly below 0, that of the estimation RMSE is not significantly above 0, and every run could start (its
-  survey's map admitted a safe disc).
+* Figs. 6 and 9 (connectivity against K; Fig. 9 "similar behavior to Fig. 6", so one rule for both):
+  connectivity at the largest K exceeds that at K = 0 (paired, significant), and connectivity at K = 0 is lost
+  "considerably" (at least 5 % of the time, :data:`~commnav_swarm.metrics.CONSIDERABLE_LOSS`). A gain of the
+  claimed sign that is not significant makes "partly", never "agrees".
+* Fig. 8 (decentralized is more robust to map uncertainty): for each metric — time disconnected, convergence step,
+  time-averaged sweet-spot error, estimation RMSE — the degradation from perfect to noisy map (noisy − perfect, per
+  seed) is compared between the modes (centralized − decentralized, per seed). Losing the base is part of
+  robustness, so connectivity counts like the others (convergence alone would favour the decentralized mode by
+  design: its robots act on their own estimates). "agrees": decentralized degrades significantly less on at least
+  one metric and significantly more on none; "disagrees": significantly more on at least one and less on none;
+  "partly" otherwise. Judged under each multipath model.
+* Extension "learned map" (beyond the paper): a map learned by the base from a small site survey (at most
+  ``SMALL_SURVEY_SHARE`` of the map cells) and the packets keeps the robots as connected and tracks as well as the
+  reference map (the exact map where one can be planned with, else the map of the mean SNR the paper's base is
+  given). Judged at every survey size of the experiment: a size holds when the paired difference learned −
+  reference of the mean connected fraction is not significantly below 0, that of the estimation RMSE is not
+  significantly above 0, and every run could start (its survey's map admitted a safe disc; a run that could not
+  start counts against the size). "agrees": every size holds; "partly": some do; "disagrees": none does.
+* Extension "where communication-awareness pays" (beyond the paper): the paper's navigation function
+  (``paper-nf``) against the same law without the communication term (``nf-no-comm``), paired seeds, at the
+  smallest settled margin of the sweep, under each K: it keeps more connectivity (paired difference of the mean
+  connected fraction significantly > 0) and costs tracking error (paired difference of the time-averaged
+  sweet-spot error significantly > 0). The verdict combines the parts of every K.
+
+Every claim of ``commnav paper`` is judged at each operating point (:data:`~commnav_swarm.presets.OPERATING_POINTS`)
+and carries the settled margin of its runs (``margin_db``, :func:`~commnav_swarm.metrics.operating_point`).
 """
 
 from __future__ import annotations
@@ -41,13 +52,12 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from commnav_swarm.analysis.sweep import mean_ci95
+from commnav_swarm.metrics import CONSIDERABLE_LOSS
 
 MIN_RUNS = 10
 """Below this many paired seeds ``commnav paper`` warns: the intervals are wide, a verdict may flip with more runs."""
 SMALL_SURVEY_SHARE = 0.05
 """The extension's "small" site survey: at most this share of the map cells inside the workspace."""
-CONSIDERABLE_LOSS = 0.05
-"""Fig. 6's "considerable" loss of connectivity at K = 0, as a share of the time."""
 
 Summaries = list[dict[str, Any]]
 """Run summaries (``commnav sim --json`` objects) of one experiment, in run order (run r: seed of run r)."""
@@ -161,7 +171,19 @@ def rmse(s: dict[str, Any]) -> float:
     return float(s["rmse_m"]) if s["rmse_m"] is not None else math.nan
 
 
+def disconnected(s: dict[str, Any]) -> float:
+    """The share of the time the robots were not connected to the base (mean over the robots)."""
+    return 1.0 - connected(s)
+
+
+def margin(s: dict[str, Any]) -> float:
+    """The run's settled margin over γ_t [dB] (``operating_point.margin_db``), NaN where no robot was alive."""
+    value = (s.get("operating_point") or {}).get("margin_db")
+    return float(value) if value is not None else math.nan
+
+
 DEGRADATION_METRICS: dict[str, Callable[[dict[str, Any]], float]] = {
+    "disconnected_fraction": disconnected,
     "convergence_step": convergence,
     "time_avg_sweet_spot_error_m": avg_error,
     "rmse_m": rmse,
@@ -231,17 +253,17 @@ def map_claim(shares: Sequence[float]) -> dict[str, Any]:
     }
 
 
-def k_claim(figure: str, mode: str, by_k: dict[str, Summaries], considerable: bool) -> dict[str, Any]:
+def k_claim(figure: str, mode: str, by_k: dict[str, Summaries]) -> dict[str, Any]:
+    """Figs. 6 and 9, one rule (module docstring): a significant paired gain from the smallest to the largest K,
+    and a considerable loss at the smallest."""
     ks = sorted(by_k, key=float)
     gain = paired(by_k[ks[0]], by_k[ks[-1]], connected)
     at_zero = fraction_interval([connected(s) for s in by_k[ks[0]]])
-    parts = [above_zero(gain)]
-    if considerable:
-        parts.append(at_zero["mean"] is not None and 1.0 - at_zero["mean"] >= CONSIDERABLE_LOSS)
+    parts = [above_zero(gain), at_zero["mean"] is not None and 1.0 - at_zero["mean"] >= CONSIDERABLE_LOSS]
     claim = (
         "centralized: connectivity is lost considerably at low K and improves as K grows"
-        if considerable
-        else "decentralized: connectivity against K behaves as in Fig. 6 (improves as K grows)"
+        if figure == "6"
+        else "decentralized: similar behavior to Fig. 6 (connectivity lost considerably at low K, improving as K grows)"
     )
     judged = verdict(parts)
     if judged == "disagrees" and gain["mean"] is not None and gain["mean"] > 0.0:
@@ -251,8 +273,7 @@ def k_claim(figure: str, mode: str, by_k: dict[str, Summaries], considerable: bo
         "claim": claim,
         "verdict": judged,
         "runs": len(by_k[ks[0]]),
-        "decided_by": [f"connected_gain_k{ks[-1]}_minus_k{ks[0]}"]
-        + ([f"connected_fraction_by_k.{ks[0]}"] if considerable else []),
+        "decided_by": [f"connected_gain_k{ks[-1]}_minus_k{ks[0]}", f"connected_fraction_by_k.{ks[0]}"],
         "mode": mode,
         "measured": {
             "connected_fraction_by_k": {k: fraction_interval([connected(s) for s in by_k[k]]) for k in ks},
@@ -318,48 +339,105 @@ def learning_claim(
     cells: int,
     not_started: dict[str, int] | None = None,
 ) -> dict[str, Any]:
-    """The extension's claim (module docstring), judged at the largest survey that is still "small";
-    ``not_started``: survey size → runs whose learned map admitted no safe disc (they could not start, and count
-    against the claim: a third part, every run starts)."""
-    small = [p for p in by_prior if int(p) <= SMALL_SURVEY_SHARE * cells]
-    judged_at = max(small, key=int) if small else min(by_prior, key=int)
-    learned = by_prior[judged_at]
-    failed = (not_started or {}).get(judged_at, 0)
-    conn = paired(reference, learned, connected)
-    err = paired(reference, learned, rmse)
-    parts = [not below_zero(conn), not above_zero(err), failed == 0]
+    """The extension's claim (module docstring), judged at every survey size of ``by_prior`` (size → runs that
+    started); ``not_started``: size → runs whose survey's map admitted no safe disc (they could not start and count
+    against their size)."""
+    failed = {n: (not_started or {}).get(n, 0) for n in by_prior}
+    sizes = sorted(by_prior, key=int)
+    by_survey: dict[str, Any] = {}
+    flat: dict[str, Any] = {}
+    holds = []
+    for n in sizes:
+        learned = by_prior[n]
+        conn = paired(reference, learned, connected)
+        err = paired(reference, learned, rmse)
+        ok = bool(learned) and bool(reference) and not below_zero(conn) and not above_zero(err) and failed[n] == 0
+        holds.append(ok)
+        flat[f"survey_{n}_connected_minus_reference"] = conn
+        flat[f"survey_{n}_rmse_minus_reference_m"] = err
+        flat[f"survey_{n}_not_started"] = failed[n]
+        by_survey[n] = {
+            "holds": ok,
+            "not_started": failed[n],
+            "share_of_cells": int(n) / cells,
+            "connected_fraction": fraction_interval([connected(s) for s in learned]),
+            "connected_learned_minus_reference": conn,
+            "rmse_m": nonnegative_interval([rmse(s) for s in learned]),
+            "rmse_learned_minus_reference_m": err,
+            "convergence_step": nonnegative_interval([convergence(s) for s in learned]),
+            "map_rmse_db_start": nonnegative_interval([float(s["map_rmse_db_start"]) for s in learned]),
+            "map_rmse_db": nonnegative_interval([map_rmse(s) for s in learned]),
+        }
     return {
         "figure": "ext. learned map",
         "claim": f"beyond the paper ({preset}): a map learned from a small site survey (≤ {100 * SMALL_SURVEY_SHARE:g} "
         "% of the map cells) and the packets keeps the robots as connected and tracks as well as the "
-        f"{reference_name} map",
-        "verdict": verdict(parts) if learned and reference else "disagrees",
-        "runs": len(learned) + failed,
-        "decided_by": ["connected_learned_minus_reference", "rmse_learned_minus_reference_m"],
-        "not_started": failed,
+        f"{reference_name} map, at every survey size",
+        "verdict": verdict(holds) if holds else "disagrees",
+        "runs": len(reference),
+        "decided_by": list(flat),
+        "not_started": sum(failed.values()),
         "preset": preset,
         "reference": reference_name,
-        "survey_samples": int(judged_at),
-        "survey_share_of_cells": int(judged_at) / cells,
+        "survey_samples": [int(n) for n in sizes],
+        "survey_share_of_cells": max((int(n) for n in sizes), default=0) / cells,
         "measured": {
             "connected_fraction_reference": fraction_interval([connected(s) for s in reference]),
-            "connected_fraction_learned": fraction_interval([connected(s) for s in learned]),
-            "connected_learned_minus_reference": conn,
             "rmse_m_reference": nonnegative_interval([rmse(s) for s in reference]),
-            "rmse_m_learned": nonnegative_interval([rmse(s) for s in learned]),
-            "rmse_learned_minus_reference_m": err,
             "convergence_step_reference": nonnegative_interval([convergence(s) for s in reference]),
-            "convergence_step_learned": nonnegative_interval([convergence(s) for s in learned]),
             "map_rmse_db_reference": nonnegative_interval([map_rmse(s) for s in reference]),
-            "by_survey": {
-                p: {
-                    "connected_fraction": fraction_interval([connected(s) for s in runs]),
-                    "rmse_m": nonnegative_interval([rmse(s) for s in runs]),
-                    "convergence_step": nonnegative_interval([convergence(s) for s in runs]),
-                    "map_rmse_db_start": nonnegative_interval([float(s["map_rmse_db_start"]) for s in runs]),
-                    "map_rmse_db": nonnegative_interval([map_rmse(s) for s in runs]),
-                }
-                for p, runs in sorted(by_prior.items(), key=lambda kv: int(kv[0]))
-            },
+            **flat,
+            "by_survey": by_survey,
         },
     }
+
+
+AWARE, UNAWARE = "paper-nf", "nf-no-comm"
+"""The controllers the "where communication-awareness pays" claim compares (others are reported beside them)."""
+
+
+def awareness_claim(by_k: dict[str, dict[str, dict[str, Summaries]]]) -> dict[str, Any]:
+    """Beyond the paper (module docstring): ``by_k`` is K → sweep point (e.g. a γ0) → controller → runs. Judged at
+    the point whose :data:`AWARE` runs settled with the smallest mean margin, under each K."""
+    parts: list[bool] = []
+    measured: dict[str, Any] = {}
+    decided: list[str] = []
+    for k, by_point in by_k.items():
+        rows: dict[str, Any] = {}
+        for point, by_controller in by_point.items():
+            aware = by_controller.get(AWARE, [])
+            rows[point] = {
+                "margin_db": {c: interval([margin(s) for s in runs]) for c, runs in by_controller.items()},
+                "connected_fraction": {
+                    c: fraction_interval([connected(s) for s in runs]) for c, runs in by_controller.items()
+                },
+                "time_avg_sweet_spot_error_m": {
+                    c: nonnegative_interval([avg_error(s) for s in runs]) for c, runs in by_controller.items()
+                },
+                "connected_aware_minus_unaware": paired(by_controller.get(UNAWARE, []), aware, connected),
+                "error_aware_minus_unaware_m": paired(by_controller.get(UNAWARE, []), aware, avg_error),
+            }
+        smallest = min(rows, key=lambda p: _mean_or_inf(rows[p]["margin_db"].get(AWARE)))
+        parts += [
+            above_zero(rows[smallest]["connected_aware_minus_unaware"]),
+            above_zero(rows[smallest]["error_aware_minus_unaware_m"]),
+        ]
+        measured[k] = {"judged_at": smallest, "by_point": rows}
+        decided += [f"{k}.connected_aware_minus_unaware", f"{k}.error_aware_minus_unaware_m"]
+        measured[k]["connected_aware_minus_unaware"] = rows[smallest]["connected_aware_minus_unaware"]
+        measured[k]["error_aware_minus_unaware_m"] = rows[smallest]["error_aware_minus_unaware_m"]
+    first = next(iter(by_k.values()), {})
+    runs = len(next(iter(first.values()), {}).get(AWARE, [])) if first else 0
+    return {
+        "figure": "ext. awareness",
+        "claim": "beyond the paper: communication-aware navigation keeps connectivity where the margin is small; it "
+        "costs tracking error",
+        "verdict": verdict(parts) if parts else "disagrees",
+        "runs": runs,
+        "decided_by": decided,
+        "measured": measured,
+    }
+
+
+def _mean_or_inf(iv: dict[str, Any] | None) -> float:
+    return iv["mean"] if iv is not None and iv["mean"] is not None else math.inf

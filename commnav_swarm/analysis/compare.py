@@ -48,6 +48,11 @@ METRICS = (
     Metric("rmse_m", "tracking RMSE [m]", lambda s: s["rmse_m"], NON_NEGATIVE),
     Metric("convergence_step", "convergence step", lambda s: s["convergence_step"], NON_NEGATIVE),
     Metric(
+        "margin_db",
+        "settled margin [dB]",
+        lambda s: (s.get("operating_point") or {}).get("margin_db"),
+    ),
+    Metric(
         "shield_activations_total",
         "shield activations",
         lambda s: sum(s.get("shield_activations") or []),
@@ -55,8 +60,9 @@ METRICS = (
     ),
 )
 """The table's metrics (defined in :mod:`commnav_swarm.metrics`): the connected fraction is the mean over the
-robots, shield activations the total over the robots; convergence is over the runs that converged (the count is
-beside it: a run that never converged has no step to average)."""
+robots, shield activations the total over the robots, the settled margin the run's ``operating_point.margin_db``
+(median over the robots of their median base-link margin over γ_t); convergence is over the runs that converged
+(the count is beside it: a run that never converged has no step to average)."""
 RUN_METRICS = (*(m.column for m in METRICS), "random_search_steps_total", "min_clearance_m", "min_disc_margin_m")
 """Columns of runs.csv after the run's identity: the table's metrics, then the rest of the run-level figures."""
 

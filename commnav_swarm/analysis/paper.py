@@ -24,10 +24,12 @@ from commnav_swarm.analysis.executors import Executor
 from commnav_swarm.analysis.sweep import Point, SweepSpec, ci_bars, mean_ci95, run_sweep
 from commnav_swarm.errors import UsageError
 from commnav_swarm.history import History
-from commnav_swarm.presets import PAPER_PRESETS
+from commnav_swarm.presets import OPERATING_POINTS, PAPER_PRESETS, RECEDING_PRESETS
 from commnav_swarm.runs import prepare, resolve
 
 K_VALUES = ("0", "1", "2", "4", "8", "16")
+WIDE = next(iter(OPERATING_POINTS))
+"""The operating point of the paper's own presets (its files keep the paper's names)."""
 KNOWLEDGE = ("no_multipath", "exact")
 """The fixed maps the learned one is measured against (``channel.knowledge``)."""
 SURVEY_SAMPLES = ("25", "100", "400", "2000")
@@ -51,7 +53,7 @@ def check_options(runs: int, steps: int | None, overrides: tuple[str, ...] = ())
         taken = next((key for key in PAPER_SETS if same_field(item.partition("=")[0].strip(), key)), None)
         if taken is not None:
             raise UsageError(f"--set {item}: the paper's experiments set {taken} themselves")
-    for preset in PAPER_PRESETS:
+    for preset in (*(p for point in OPERATING_POINTS.values() for p in point), *RECEDING_PRESETS):
         try:
             resolve(preset, overrides, steps=steps)
         except ScenarioError as exc:
@@ -72,6 +74,17 @@ TITLES = {
     "fig7": "Fig. 7 (emulated): decentralized, perfect SNR map",
     "fig8": "Fig. 8 (emulated): decentralized, K = 2, noisy SNR map",
 }
+AWARENESS_PRESET = RECEDING_PRESETS[0]
+"""The "where communication-awareness pays" figure: the centralized constrained geometry whose target recedes."""
+AWARENESS_GAMMA0_DB = ("74", "78", "82", "86")
+"""``channel.gamma0_db`` of that figure: the preset's 74 dB (settled ~6 dB above γ_t) up to a fig4-like margin."""
+AWARENESS_K = ("0", "2")
+AWARENESS_CONTROLLERS = (claims.AWARE, claims.UNAWARE, "cbf-connectivity")
+
+
+def suffixed(stem: str, point: str) -> str:
+    """A file or folder of ``point``: the wide point keeps the paper's names (fig6.csv), others add ``_<point>``."""
+    return stem if point == WIDE else f"{stem}_{point}"
 
 
 def make_paper(
@@ -84,109 +97,146 @@ def make_paper(
     seed: int | None = None,
     overrides: tuple[str, ...] = (),
 ) -> list[dict[str, Any]]:
-    """Write fig3.png … fig9.png, fig6.csv, fig9.csv, claims.json and README.md into ``out``; return the claims.
+    """Write the figures (fig3.png … fig9.png, and ``_constrained`` ones), the sweep tables, claims.json and
+    README.md into ``out``; return the claims.
 
-    Every experiment uses the same ``runs`` seeds (paired seeds, see :mod:`commnav_swarm.analysis.claims`); its
-    runs are kept under ``out/runs/<experiment>/``, so an interrupted ``commnav paper`` resumes. The experiments'
-    runs go to ``executor`` (default: ``jobs`` local worker processes; see :func:`run_sweep`). ``seed`` is the base
-    seed of the paired runs (run r's seed is derived from it and r, as in a sweep; default 0) and the seed of the
-    single runs Figs. 3, 4, 5, 7 and 8 draw (default: each preset's own); ``overrides`` (``--set`` items) apply to
-    every run."""
+    Every claim is judged at each operating point of :data:`~commnav_swarm.presets.OPERATING_POINTS` (the paper's
+    presets and their constrained siblings) and carries its point and settled margin; beyond the paper come the
+    learned-map extension and the "where communication-awareness pays" figure (``ext_awareness.png``). Every
+    experiment uses the same ``runs`` seeds (paired seeds, see :mod:`commnav_swarm.analysis.claims`); its runs are
+    kept under ``out/runs/<point>/<experiment>/``, so an interrupted ``commnav paper`` resumes. The runs go to
+    ``executor`` (default: ``jobs`` local worker processes; see :func:`run_sweep`). ``seed`` is the base seed of the
+    paired runs (run r's seed is derived from it and r, as in a sweep; default 0) and the seed of the single runs
+    the trajectory figures draw (default: each preset's own); ``overrides`` (``--set`` items) apply to every run."""
     check_options(runs, steps, overrides)
     base_seed = 0 if seed is None else seed
     out.mkdir(parents=True, exist_ok=True)
     progress = on_progress or (lambda *_: None)
-    for fig in ("fig3", "fig4", "fig7", "fig8"):
-        progress(f"{fig} run", 0, 1, None)
-        h = run_figure(fig, steps, seed, overrides)
-        _save(report.plot_trajectories(h, TITLES[fig]), out / f"{fig}.png")
-        if fig == "fig4":
-            _save(
-                report.plot_snr_maps(
-                    h, "Fig. 5 (emulated): real SNR map (left) and the estimate the base uses (right); black = dropped"
-                ),
-                out / "fig5.png",
-            )
-        progress(f"{fig} run", 1, 1, None)
 
-    def experiment(name: str, preset: str, vary: tuple[tuple[str, tuple[str, ...]], ...]) -> list:
-        spec = SweepSpec(preset, vary, runs, base_seed=base_seed, steps=steps, overrides=overrides)
-        outcome = run_sweep(spec, out / "runs" / name, jobs, lambda d, t, p, n=name: progress(n, d, t, p), executor)
-        if outcome.failures:
-            raise RuntimeError(f"{name}: {len(outcome.failures)} runs failed, e.g. {outcome.failures[0]['error']}")
-        return outcome.summaries
+    def experiment(name: str, preset: str, vary: tuple[tuple[str, tuple[str, ...]], ...], extra: tuple[str, ...] = ()):
+        spec = SweepSpec(preset, vary, runs, base_seed=base_seed, steps=steps, overrides=(*overrides, *extra))
+        return run_sweep(spec, out / "runs" / name, jobs, lambda d, t, p, n=name: progress(n, d, t, p), executor)
 
-    perfect = {fig: [s for _, s in experiment(fig, fig, ())] for fig in ("fig3", "fig7")}
-    noisy: dict[str, dict[str, claims.Summaries]] = {}
-    for fig in ("fig4", "fig8"):
-        done = experiment(fig, fig, (("channel.multipath", MULTIPATH_MODELS),))
-        noisy[fig] = {m: [s for p, s in done if dict(p.values)["channel.multipath"] == m] for m in MULTIPATH_MODELS}
-    by_k: dict[str, dict[str, claims.Summaries]] = {}
-    for fig, preset in (("fig6", "fig4"), ("fig9", "fig8")):
-        done = experiment(fig, preset, (("channel.rician_k", K_VALUES),))
-        by_k[fig] = {k: [s for p, s in done if dict(p.values)["channel.rician_k"] == k] for k in K_VALUES}
-        shutil.copyfile(out / "runs" / fig / "results.csv", out / f"{fig}.csv")
-        mode = "centralized" if fig == "fig6" else "decentralized"
-        _plot_k_sweep(
-            by_k[fig],
-            out / f"{fig}.png",
-            f"Fig. {fig[-1]} (emulated): time connected vs K ({mode}, noisy map, {runs} runs per K)",
-        )
-    default = MULTIPATH_MODELS[0]
-    found = [
-        claims.convergence_claim(
-            "3",
-            "centralized, perfect map: the robots converge to the sweet-spot radius without collision",
-            perfect["fig3"],
-        ),
-        claims.noisy_map_claim(perfect["fig3"], noisy["fig4"][default]),
-        claims.map_claim([map_mismatch_share("fig4", s["seed"], overrides) for s in noisy["fig4"][default]]),
-        claims.k_claim("6", "centralized", by_k["fig6"], considerable=True),
-        claims.convergence_claim("7", "decentralized, perfect map: the robots converge too", perfect["fig7"]),
-        *(
-            claims.robustness_claim(m, perfect["fig3"], noisy["fig4"][m], perfect["fig7"], noisy["fig8"][m])
-            for m in MULTIPATH_MODELS
-        ),
-        claims.k_claim("9", "decentralized", by_k["fig9"], considerable=False),
-    ]
-    found += learning_extension(out, runs, steps, progress, executor, jobs, base_seed, overrides)
+    found: list[dict[str, Any]] = []
+    for point, presets in OPERATING_POINTS.items():
+        found += judge_point(out, point, presets, runs, steps, seed, overrides, experiment, progress)
+    found.append(awareness_extension(out, runs, experiment))
     (out / "claims.json").write_text(json.dumps(found, indent=2))
     (out / "README.md").write_text(_readme(found, runs, steps, seed, overrides))
     return found
 
 
-def learning_extension(
+Experiment = Callable[..., Any]
+"""``experiment(name, preset, vary, extra_overrides)`` → the sweep's outcome (runs resumable under ``runs/name``)."""
+
+
+def judge_point(
     out: Path,
+    point: str,
+    presets: tuple[str, ...],
     runs: int,
     steps: int | None,
+    seed: int | None,
+    overrides: tuple[str, ...],
+    experiment: Experiment,
     progress: Callable[[str, int, int, Point | None], None],
-    executor: Executor | None,
-    jobs: int | None,
-    base_seed: int = 0,
-    overrides: tuple[str, ...] = (),
 ) -> list[dict[str, Any]]:
-    """Beyond the paper: what a learned map buys (``ext_learning.png``, ``ext_learning.csv``, one claim per
-    preset). fig4 and fig8 with ``channel.knowledge`` = no_multipath and exact, and learned × the site-survey sizes
-    of :data:`SURVEY_SAMPLES`, on the same paired seeds. A knowledge that cannot start a run (the exact map of these
-    presets samples the multipath at the cell centres, and its fades leave no safe disc) is reported, not hidden."""
+    """The paper's claims (Figs. 3–9) and the learned-map extension at one operating point, each tagged with the
+    point and the settled margin of the runs it judged; the trajectory figures and the K sweeps of that point."""
+    preset_of = dict(zip(PAPER_PRESETS, presets, strict=True))
+    for fig, preset in preset_of.items():
+        progress(f"{preset} run", 0, 1, None)
+        h = run_figure(preset, steps, seed, overrides)
+        title = TITLES[fig] + ("" if point == WIDE else f" — {point} operating point ({preset})")
+        _save(report.plot_trajectories(h, title), out / f"{suffixed(fig, point)}.png")
+        if fig == "fig4":
+            title = "Fig. 5 (emulated): real SNR map (left) and the estimate the base uses (right); black = dropped"
+            _save(report.plot_snr_maps(h, title), out / f"{suffixed('fig5', point)}.png")
+        progress(f"{preset} run", 1, 1, None)
+
+    def done(name: str, fig: str, vary: tuple[tuple[str, tuple[str, ...]], ...] = ()) -> list:
+        outcome = experiment(f"{point}/{name}", preset_of[fig], vary)
+        if outcome.failures:
+            raise RuntimeError(f"{name}: {len(outcome.failures)} runs failed, e.g. {outcome.failures[0]['error']}")
+        return outcome.summaries
+
+    perfect = {fig: [s for _, s in done(fig, fig)] for fig in ("fig3", "fig7")}
+    noisy: dict[str, dict[str, claims.Summaries]] = {}
+    for fig in ("fig4", "fig8"):
+        by = done(fig, fig, (("channel.multipath", MULTIPATH_MODELS),))
+        noisy[fig] = {m: [s for p, s in by if dict(p.values)["channel.multipath"] == m] for m in MULTIPATH_MODELS}
+    by_k: dict[str, dict[str, claims.Summaries]] = {}
+    for fig, preset in (("fig6", "fig4"), ("fig9", "fig8")):
+        by = done(fig, preset, (("channel.rician_k", K_VALUES),))
+        by_k[fig] = {k: [s for p, s in by if dict(p.values)["channel.rician_k"] == k] for k in K_VALUES}
+        shutil.copyfile(out / "runs" / point / fig / "results.csv", out / f"{suffixed(fig, point)}.csv")
+        mode = "centralized" if fig == "fig6" else "decentralized"
+        _plot_k_sweep(
+            by_k[fig],
+            out / f"{suffixed(fig, point)}.png",
+            f"Fig. {fig[-1]} (emulated): time connected vs K ({mode}, noisy map, {runs} runs per K; {point} point)",
+        )
+    default = MULTIPATH_MODELS[0]
+    judged: list[tuple[dict[str, Any], claims.Summaries]] = [
+        (
+            claims.convergence_claim(
+                "3",
+                "centralized, perfect map: the robots converge to the sweet-spot radius without collision",
+                perfect["fig3"],
+            ),
+            perfect["fig3"],
+        ),
+        (claims.noisy_map_claim(perfect["fig3"], noisy["fig4"][default]), noisy["fig4"][default]),
+        (
+            claims.map_claim(
+                [map_mismatch_share(preset_of["fig4"], s["seed"], overrides) for s in noisy["fig4"][default]]
+            ),
+            noisy["fig4"][default],
+        ),
+        (claims.k_claim("6", "centralized", by_k["fig6"]), [s for r in by_k["fig6"].values() for s in r]),
+        (
+            claims.convergence_claim("7", "decentralized, perfect map: the robots converge too", perfect["fig7"]),
+            perfect["fig7"],
+        ),
+        *(
+            (
+                claims.robustness_claim(m, perfect["fig3"], noisy["fig4"][m], perfect["fig7"], noisy["fig8"][m]),
+                noisy["fig4"][m] + noisy["fig8"][m],
+            )
+            for m in MULTIPATH_MODELS
+        ),
+        (claims.k_claim("9", "decentralized", by_k["fig9"]), [s for r in by_k["fig9"].values() for s in r]),
+        *learning_extension(out, point, preset_of, runs, experiment, overrides),
+    ]
+    for claim, summaries in judged:
+        claim["operating_point"] = point
+        claim["margin_db"] = claims.interval([claims.margin(s) for s in summaries])
+    return [claim for claim, _ in judged]
+
+
+def learning_extension(
+    out: Path,
+    point: str,
+    preset_of: dict[str, str],
+    runs: int,
+    experiment: Experiment,
+    overrides: tuple[str, ...] = (),
+) -> list[tuple[dict[str, Any], claims.Summaries]]:
+    """Beyond the paper: what a learned map buys at one operating point (``ext_learning.png``/``.csv``, suffixed
+    for points other than the wide one; one claim per mode, with the learned runs it judged). fig4 and fig8 (of the
+    point) with ``channel.knowledge`` = no_multipath and exact, and learned × the site-survey sizes of
+    :data:`SURVEY_SAMPLES`, on the same paired seeds. A knowledge that cannot start a run (the exact map of these
+    presets samples the multipath at the cell centres, and its fades may leave no safe disc) is reported, not
+    hidden; a learned run that cannot start counts against its survey size."""
     found = []
     results: dict[str, dict[str, Any]] = {}
-    for preset in ("fig4", "fig8"):
-        name = f"ext_{preset}_knowledge"
-        spec = SweepSpec(
-            preset, (("channel.knowledge", KNOWLEDGE),), runs, base_seed=base_seed, steps=steps, overrides=overrides
+    for fig in ("fig4", "fig8"):
+        preset = preset_of[fig]
+        fixed = experiment(f"{point}/ext_{fig}_knowledge", preset, (("channel.knowledge", KNOWLEDGE),))
+        name = f"{point}/ext_{fig}_learned"
+        learned = experiment(
+            name, preset, (("channel.learning.prior_samples", SURVEY_SAMPLES),), ("channel.knowledge=learned",)
         )
-        fixed = run_sweep(spec, out / "runs" / name, jobs, lambda d, t, p, n=name: progress(n, d, t, p), executor)
-        name = f"ext_{preset}_learned"
-        spec = SweepSpec(
-            preset,
-            (("channel.learning.prior_samples", SURVEY_SAMPLES),),
-            runs,
-            base_seed,
-            steps,
-            (*overrides, "channel.knowledge=learned"),
-        )
-        learned = run_sweep(spec, out / "runs" / name, jobs, lambda d, t, p, n=name: progress(n, d, t, p), executor)
         unplannable = [f for f in learned.failures if f["error"].startswith("ScenarioError")]
         if len(unplannable) < len(learned.failures):  # anything but a map that admits no safe disc is a fault
             raise RuntimeError(f"{name}: {len(learned.failures)} runs failed, e.g. {learned.failures[0]['error']}")
@@ -205,11 +255,67 @@ def learning_extension(
             preset, reference, by_knowledge[reference], by_prior, int(env.workspace_cells.sum()), not_started
         )
         claim["not_runnable"] = {k: failed[k] for k in KNOWLEDGE if k in failed and not by_knowledge[k]}
-        found.append(claim)
+        claim["mode"] = env.scenario.mode
+        found.append((claim, [s for r in by_prior.values() for s in r]))
         results[preset] = {"fixed": by_knowledge, "learned": by_prior}
-    _plot_learning(results, out / "ext_learning.png", runs)
-    _learning_csv(results, out / "ext_learning.csv")
+    _plot_learning(results, out / f"{suffixed('ext_learning', point)}.png", runs)
+    _learning_csv(results, out / f"{suffixed('ext_learning', point)}.csv")
     return found
+
+
+def awareness_extension(out: Path, runs: int, experiment: Experiment) -> dict[str, Any]:
+    """Beyond the paper: where communication-awareness pays (``ext_awareness.png``/``.csv`` and one claim).
+    :data:`AWARENESS_PRESET` with γ0 swept over :data:`AWARENESS_GAMMA0_DB` (the settled margin grows ~1 dB per
+    dB of γ0), under ``sum_of_sinusoids`` at each K of :data:`AWARENESS_K`, for each controller of
+    :data:`AWARENESS_CONTROLLERS`, on the paired seeds. A ``--set controller=…`` of the user does not apply here:
+    the experiment is the comparison of these three."""
+    vary = (
+        ("channel.gamma0_db", AWARENESS_GAMMA0_DB),
+        ("channel.rician_k", AWARENESS_K),
+        ("controller", AWARENESS_CONTROLLERS),
+    )
+    outcome = experiment("ext_awareness", AWARENESS_PRESET, vary, ("channel.multipath=sum_of_sinusoids",))
+    if outcome.failures:
+        raise RuntimeError(f"ext_awareness: {len(outcome.failures)} runs failed, e.g. {outcome.failures[0]['error']}")
+    by_k: dict[str, dict[str, dict[str, claims.Summaries]]] = {
+        k: {g: {c: [] for c in AWARENESS_CONTROLLERS} for g in AWARENESS_GAMMA0_DB} for k in AWARENESS_K
+    }
+    for p, s in outcome.summaries:
+        v = dict(p.values)
+        by_k[v["channel.rician_k"]][v["channel.gamma0_db"]][v["controller"]].append(s)
+    claim = claims.awareness_claim(by_k)
+    claim["preset"] = AWARENESS_PRESET
+    claim["swept"] = "channel.gamma0_db"
+    every = [s for _, s in outcome.summaries]
+    claim["margin_db"] = claims.interval([claims.margin(s) for s in every])
+    claim["operating_point"] = "swept"
+    shutil.copyfile(out / "runs" / "ext_awareness" / "results.csv", out / "ext_awareness.csv")
+    _save(awareness_figure(by_k, runs), out / "ext_awareness.png")
+    return claim
+
+
+def awareness_figure(by_k: dict[str, dict[str, dict[str, claims.Summaries]]], runs: int):
+    """Per K (rows): mean connected fraction and time-averaged sweet-spot error against each controller's own
+    settled margin (mean over the runs of a γ0), with 95 % intervals on both axes."""
+    fig, axes = report.subplots(len(by_k), 2, figsize=(12, 4.2 * len(by_k)), squeeze=False, constrained_layout=True)
+    panels = (("time connected (%)", lambda s: 100 * claims.connected(s)), ("sweet-spot error (m)", claims.avg_error))
+    for row, (k, by_point) in enumerate(by_k.items()):
+        for col, (label, metric) in enumerate(panels):
+            ax = axes[row, col]
+            for controller in AWARENESS_CONTROLLERS:
+                xs = [mean_ci95([claims.margin(s) for s in by_point[g][controller]]) for g in by_point]
+                ys = [mean_ci95([metric(s) for s in by_point[g][controller]]) for g in by_point]
+                ax.errorbar([m for m, _ in xs], [m for m, _ in ys], xerr=[h for _, h in xs], yerr=[h for _, h in ys],
+                            marker="o", capsize=3, label=controller)  # fmt: skip
+            ax.set_xlabel("settled margin over γ_t (dB)")
+            ax.set_ylabel(label)
+            ax.set_title(f"K = {k}: {label}", fontsize=10)
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7)
+    fig.suptitle(
+        f"Beyond the paper: where communication-awareness pays ({AWARENESS_PRESET}, γ0 swept, {runs} paired seeds)"
+    )
+    return fig
 
 
 def _learning_csv(results: dict[str, dict[str, Any]], path: Path) -> None:
@@ -365,26 +471,45 @@ def _measured_text(c: dict[str, Any]) -> str:
             "in the disc are unsafe in truth"
         )
     if fig == "ext. learned map":
-        by = m["by_survey"][str(c["survey_samples"])]
+        sizes = " · ".join(
+            f"{n} samples ({100 * by['share_of_cells']:.2f} % of the cells): connected "
+            f"{_number(by['connected_fraction'], ' %', 100, 1)} (paired "
+            f"{_number(by['connected_learned_minus_reference'], ' %', 100, 1)}), RMSE "
+            f"{_number(by['rmse_m'], ' m', digits=3)}, map RMSE {_number(by['map_rmse_db_start'], ' dB')} → "
+            f"{_number(by['map_rmse_db'], ' dB')}, {by['not_started']} runs could not start"
+            + ("" if by["holds"] else " **(fails)**")
+            for n, by in m["by_survey"].items()
+        )
         return (
-            f"**extension, not in the paper** — survey of {c['survey_samples']} samples "
-            f"({100 * c['survey_share_of_cells']:.1f} % of the cells; {c['not_started']} of {c['runs']} runs found no "
-            "safe disc in the survey's map): connected "
-            f"{_number(m['connected_fraction_learned'], ' %', 100, 1)} vs {c['reference']} "
-            f"{_number(m['connected_fraction_reference'], ' %', 100, 1)} (paired "
-            f"{_number(m['connected_learned_minus_reference'], ' %', 100, 1)}); RMSE "
-            f"{_number(m['rmse_m_learned'], ' m', digits=3)} vs {_number(m['rmse_m_reference'], ' m', digits=3)}; "
-            f"convergence step {_number(m['convergence_step_learned'], digits=1)} vs "
-            f"{_number(m['convergence_step_reference'], digits=1)}; map RMSE {_number(by['map_rmse_db_start'], ' dB')}"
-            f" → {_number(by['map_rmse_db'], ' dB')} (reference {_number(m['map_rmse_db_reference'], ' dB')})"
+            f"**extension, not in the paper** — {c['reference']} map: connected "
+            f"{_number(m['connected_fraction_reference'], ' %', 100, 1)}, RMSE "
+            f"{_number(m['rmse_m_reference'], ' m', digits=3)}, map RMSE {_number(m['map_rmse_db_reference'], ' dB')};"
+            f" learned, by survey size: {sizes}"
             + "".join(f"; {k} not runnable: {e}" for k, e in c.get("not_runnable", {}).items())
         )
+    if fig == "ext. awareness":
+        parts = []
+        for k, at in m.items():
+            row = at["by_point"][at["judged_at"]]
+            controllers = ", ".join(
+                f"{name} {_number(row['connected_fraction'][name], ' %', 100, 1)} connected, error "
+                f"{_number(row['time_avg_sweet_spot_error_m'][name], ' m', digits=3)} at "
+                f"{_number(row['margin_db'][name], ' dB', digits=1)}"
+                for name in row["connected_fraction"]
+            )
+            parts.append(
+                f"K = {k}, γ0 = {at['judged_at']} dB (smallest margin): {controllers}; paired {claims.AWARE} − "
+                f"{claims.UNAWARE}: connected {_number(at['connected_aware_minus_unaware'], ' %', 100, 1)}, error "
+                f"{_number(at['error_aware_minus_unaware_m'], ' m', digits=3)}"
+            )
+        return "**extension, not in the paper** — " + "; ".join(parts) + " (every γ0: `ext_awareness.csv`)"
     if fig in ("6", "9"):
         by_k = " · ".join(f"K={k}: {_number(iv, ' %', 100, 1)}" for k, iv in m["connected_fraction_by_k"].items())
         gain = next(v for k, v in m.items() if k.startswith("connected_gain"))
         return f"{by_k}; paired gain {_number(gain, ' %', 100, 1)}"
     parts = []
     for name, label in (
+        ("disconnected_fraction", "time disconnected"),
         ("convergence_step", "convergence step"),
         ("time_avg_sweet_spot_error_m", "avg error [m]"),
         ("rmse_m", "RMSE [m]"),
@@ -419,6 +544,7 @@ def _readme(
     overrides: tuple[str, ...] = (),
 ) -> str:
     settings = "".join(f", --set {item}" for item in overrides) + (f", --seed {seed}" if seed is not None else "")
+    points = list(OPERATING_POINTS)
     lines = [
         "# The paper's claims, judged on the emulation",
         "",
@@ -429,22 +555,65 @@ def _readme(
         "verdict are also in `claims.json`. The rule that turns numbers into a verdict is written in "
         "`commnav_swarm/analysis/claims.py` and in the project README (*The paper's claims*).",
         "",
-        "| figure | the paper's claim | measured here | verdict | decided by |",
-        "|---|---|---|---|---|",
+        "Every claim is judged at two operating points: **wide** (the paper's presets fig3…fig8: the robots start "
+        "between the base and the target) and **constrained** (the same world, the robots coming from the far side "
+        "of the target: fig3-constrained…fig8-constrained). The margin is the settled mean-SNR margin over γ_t of the "
+        "runs the verdict rests on (`operating_point.margin_db`).",
+        "",
+        "| figure | the paper's claim | " + " | ".join(f"{p}: verdict (margin)" for p in points) + " |",
+        "|---|---|" + "---|" * len(points),
     ]
     if runs < claims.MIN_RUNS:
         lines[4:4] = [f"**Warning: {few_runs_warning(runs)}.**", ""]
+    rows: dict[tuple[str, str], dict[str, dict[str, Any]]] = {}
     for c in found:
-        verdict = c["verdict"] if c["verdict"] == "agrees" else f"**{c['verdict']}**"
-        where = "Ext." if c["figure"].startswith("ext") else f"Fig. {c['figure']}"
-        lines.append(f"| {where} | {c['claim']} | {_measured_text(c)} | {verdict} | {_deciding_text(c)} |")
+        if c["operating_point"] in points:
+            rows.setdefault(claim_label(c), {})[c["operating_point"]] = c
+    for by_point in rows.values():
+        first = next(iter(by_point.values()))
+        cells = [f"{_verdict(by_point[p])} ({margin_text(by_point[p])})" if p in by_point else "—" for p in points]
+        lines.append(f"| {claim_label(first)} | {first['claim']} | " + " | ".join(cells) + " |")
     lines += [
         "",
-        "Figures: `fig3.png` … `fig9.png`; sweep data `fig6.csv`, `fig9.csv`; every run under `runs/`.",
+        "## Measured, per operating point",
         "",
-        "The rows marked *Ext.* are beyond the paper: `ext_learning.png` / `ext_learning.csv` measure what a map the "
-        'base learns (site survey, then every packet; `channel.knowledge = "learned"`) buys against the fixed '
-        "maps.",
+        "| figure | point | margin | measured here | verdict | decided by |",
+        "|---|---|---|---|---|---|",
+    ]
+    for c in found:
+        lines.append(
+            f"| {claim_label(c)} | {c['operating_point']} | {margin_text(c)} | {_measured_text(c)} | "
+            f"{_verdict(c)} | {_deciding_text(c)} |"
+        )
+    lines += [
+        "",
+        "Figures: `fig3.png` … `fig9.png` (wide point) and `fig3_constrained.png` … `fig9_constrained.png`; sweep "
+        "data `fig6.csv`, `fig9.csv` (and `_constrained`); every run under `runs/<point>/`.",
+        "",
+        "The rows marked *Ext.* are beyond the paper: `ext_learning.png` / `ext_learning.csv` (and `_constrained`) "
+        'measure what a map the base learns (site survey, then every packet; `channel.knowledge = "learned"`) buys '
+        "against the fixed maps; `ext_awareness.png` / `ext_awareness.csv` put connectivity and tracking error of "
+        f"{', '.join(AWARENESS_CONTROLLERS)} against the settled margin ({AWARENESS_PRESET}, γ0 swept).",
         "",
     ]
     return "\n".join(lines)
+
+
+def claim_label(c: dict[str, Any]) -> str:
+    """How the README and ``commnav paper`` name a claim: ``Fig. 8 (static_field)``, ``Ext. learned map
+    (centralized)``."""
+    where = f"Ext. {c['figure'][5:]}" if c["figure"].startswith("ext. ") else f"Fig. {c['figure']}"
+    detail = c.get("multipath") or (c.get("mode") if c["figure"].startswith("ext. learned") else None)
+    return f"{where} ({detail})" if detail else where
+
+
+def margin_text(c: dict[str, Any]) -> str:
+    """The settled margin of a claim's runs: ``6.2 dB [5.9, 6.5]``."""
+    iv = c.get("margin_db")
+    if not iv or iv.get("mean") is None:
+        return "—"
+    return f"{iv['mean']:.1f} dB [{iv['ci95'][0]:.1f}, {iv['ci95'][1]:.1f}]"
+
+
+def _verdict(c: dict[str, Any]) -> str:
+    return c["verdict"] if c["verdict"] == "agrees" else f"**{c['verdict']}**"
