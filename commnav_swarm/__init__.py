@@ -15,14 +15,9 @@ The paper's models live in :mod:`commnav_swarm.model` (pure), the roles' step fu
 so ``import commnav_swarm`` stays light for the command line and the node processes.
 """
 
+from functools import cache
 from importlib import import_module
-from importlib.metadata import PackageNotFoundError, version
 from typing import Any
-
-try:
-    __version__ = version("commnav-swarm")
-except PackageNotFoundError:  # running from a source tree that was not installed
-    __version__ = "0.0.0+unknown"
 
 ERRORS = {
     "CommnavError": "errors",
@@ -40,11 +35,26 @@ _EXPORTS = {"simulate": "api", "swarm": "api", "sweep": "api", "load": "api", "R
 __all__ = ["ERRORS", "Run", "__version__", "load", "simulate", "swarm", "sweep", *ERRORS]
 
 
+@cache
+def _version() -> str:
+    """The installed distribution's version, read on first use: importing ``importlib.metadata`` and looking the
+    distribution up costs tens of milliseconds that ``import commnav_swarm.scenario`` (every node, every Dask task)
+    need not pay."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("commnav-swarm")
+    except PackageNotFoundError:  # running from a source tree that was not installed
+        return "0.0.0+unknown"
+
+
 def __getattr__(name: str) -> Any:
+    if name == "__version__":
+        return _version()
     if name in _EXPORTS:
         return getattr(import_module(f"commnav_swarm.{_EXPORTS[name]}"), name)
     raise AttributeError(f"module 'commnav_swarm' has no attribute {name!r}")
 
 
 def __dir__() -> list[str]:
-    return sorted({*globals(), *_EXPORTS})
+    return sorted({*globals(), "__version__", *_EXPORTS})

@@ -441,10 +441,16 @@ def ring_extremes_m(path_m: np.ndarray) -> np.ndarray:
 
 
 def channel_model(s: Scenario) -> ChannelModel:
-    """The true channel of ``s``, its multipath model built-in or a plugin's (:mod:`commnav_swarm.plugins`)."""
-    from commnav_swarm.plugins import multipath_model
+    """The true channel of ``s``, its multipath model and receiver built-in, a plugin's or a user's ``module:attr``
+    (:func:`commnav_swarm.plugins.model_factory`: UsageError, one line, for one that cannot be loaded or built)."""
+    from commnav_swarm.plugins import model_factory
 
-    return ChannelModel(channel_params(s), s.seed, multipath_model(s.channel.multipath))
+    return ChannelModel(
+        channel_params(s),
+        s.seed,
+        model_factory("multipath", s.channel.multipath),
+        model_factory("receivers", s.channel.receiver),
+    )
 
 
 def channel_params(s: Scenario) -> ChannelParams:

@@ -25,9 +25,7 @@ from typing import Annotated, Any, Literal, get_args, get_origin, get_type_hints
 
 import msgspec
 
-from commnav_swarm import plugins
 from commnav_swarm.errors import UsageError
-from commnav_swarm.model.channel import RECEIVERS
 from commnav_swarm.presets import DEFAULT_PRESET, PRESETS
 
 PositiveFloat = Annotated[float, msgspec.Meta(gt=0.0)]
@@ -220,21 +218,26 @@ class Channel(_Struct, kw_only=True):
         ),
     ] = None
     multipath: Annotated[
-        Literal[tuple(plugins.names("multipath"))],  # type: ignore[valid-type]
+        str,
+        msgspec.Meta(min_length=1),
         doc(
-            "How the Rician gain varies — a name in commnav_swarm.model.channel.MULTIPATH_MODELS: none, "
-            "static_field (one value per map cell, fixed), per_packet (a fresh draw per packet) or "
-            "sum_of_sinusoids (a Clarke/Jakes field of position and time), or one an installed package registers "
-            "(commnav_swarm.plugins)."
+            "How the Rician gain varies: none, static_field (one value per map cell, fixed), per_packet (a fresh "
+            "draw per packet) or sum_of_sinusoids (a Clarke/Jakes field of position and time) — the built-ins of "
+            "commnav_swarm.model.channel.MULTIPATH_MODELS —, a name an installed package registers "
+            '(commnav_swarm.plugins), or a user\'s "package.module:attr" / "path/to/file.py:attr": a class built '
+            "with no arguments whose instances satisfy commnav_swarm.model.channel.MultipathModel."
         ),
     ] = "none"
     receiver: Annotated[
-        Literal[tuple(RECEIVERS)],  # type: ignore[valid-type]
+        str,
+        msgspec.Meta(min_length=1),
         doc(
             "What a receiver does with a packet: threshold keeps it iff its SNR exceeds γ_t (γ_r); noise keeps it "
             "down to noise_floor_db, its measurement content noisy with per-axis variance "
             "σ_c² = noise_variance_at_0db_m2 / 10^(SNR_dB/10). γ_t and γ_r still bound the region the robots plan "
-            "to stay in (Eq. 11): below them a measurement is kept but worth little."
+            "to stay in (Eq. 11): below them a measurement is kept but worth little. Or a name an installed "
+            'package registers, or a user\'s "package.module:attr" / "path/to/file.py:attr": a class built with '
+            "the channel's parameters whose instances satisfy commnav_swarm.model.channel.ReceiverModel."
         ),
     ] = "threshold"
     noise_floor_db: Annotated[
@@ -372,7 +375,7 @@ def load(source: str | Path = DEFAULT_PRESET, overrides: list[str] | tuple[str, 
     raw = _read_tree(source, (), written)
     for item in overrides:
         _apply_override(raw, item)
-    _anchor_controller(raw, Path.cwd())
+    _anchor_files(raw, Path.cwd())
     try:
         return from_builtins(raw)
     except ScenarioError as exc:
@@ -431,8 +434,28 @@ def from_builtins(raw: dict[str, Any]) -> Scenario:
     except msgspec.ValidationError as exc:
         raise ScenarioError(_readable(str(exc), raw)) from None
     check_finite(scn)
+    check_channel_models(scn)
     check_geometry(scn)
     return scn
+
+
+CHANNEL_MODEL_FIELDS: dict[str, Literal["multipath", "receivers"]] = {
+    "channel.multipath": "multipath",
+    "channel.receiver": "receivers",
+}
+"""The scenario fields that name a channel model → the kind of plugin they name (:mod:`commnav_swarm.plugins`)."""
+
+
+def check_channel_models(scn: Scenario) -> None:
+    """Raise ScenarioError if ``channel.multipath`` or ``channel.receiver`` names no model: neither a built-in, nor a
+    name an installed package registers, nor ``where:attr``. Only a name that is not a built-in reads the entry
+    points; a ``where:attr`` is imported (and any problem with it reported) when the run's channel is built."""
+    from commnav_swarm import plugins
+
+    for field, kind in CHANNEL_MODEL_FIELDS.items():
+        why = plugins.unknown_name(kind, getattr(scn.channel, field.rpartition(".")[2]))
+        if why is not None:
+            raise ScenarioError(f"{field}: {why}")
 
 
 def check_finite(scn: Scenario) -> None:
@@ -537,6 +560,7 @@ def json_schema() -> dict[str, Any]:
         field = {k: v for k, v in table["properties"][targets[0].rsplit(".", 1)[1]].items() if k != "default"}
         field["description"] = f"Sets {' and '.join(targets)} at once (give it or them, not both)."
         table["properties"][key] = field
+    _channel_model_choices(defs)
     extending = _extending_def(defs, "Scenario", defs)
     defs[extending]["properties"]["extends"] = {
         "type": "string",
@@ -552,6 +576,19 @@ def json_schema() -> dict[str, Any]:
         "then": {"$ref": f"#/$defs/{extending}"},
         "else": {"$ref": "#/$defs/Scenario"},
     }
+
+
+def _channel_model_choices(defs: dict[str, Any]) -> None:
+    """``channel.multipath`` and ``channel.receiver`` in the schema: one of the registered names (built-ins and
+    installed plugins, read now) or a ``where:attr`` spec, so an editor offers the names and accepts a user's model."""
+    from commnav_swarm import plugins
+
+    for field, kind in CHANNEL_MODEL_FIELDS.items():
+        *tables, key = field.split(".")
+        prop = defs[_schema_def(defs, tables)]["properties"][key]
+        choices = [{"enum": plugins.names(kind)}, {"type": "string", "pattern": "^.+:[^:]+$"}]
+        prop.update(type="string", anyOf=choices)
+        prop.pop("minLength", None)
 
 
 def _schema_def(defs: dict[str, Any], tables: list[str]) -> str:
@@ -601,7 +638,7 @@ def _read_tree(source: str | Path, seen: tuple[str, ...], written: dict[str, str
         tree = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"scenario {origin}: not valid TOML: {exc}") from None
-    _anchor_controller(tree, Path(origin).parent if origin not in PRESETS else Path.cwd())
+    _anchor_files(tree, Path(origin).parent if origin not in PRESETS else Path.cwd())
     mine = _expand_aliases(tree, origin)
     parent = tree.pop("extends", None)
     if parent is None:
@@ -648,14 +685,23 @@ def _find(tree: dict[str, Any], dotted: str) -> tuple[dict[str, Any], str] | Non
     return (node, key) if isinstance(node, dict) and key in node else None
 
 
-def _anchor_controller(tree: dict[str, Any], folder: Path) -> None:
-    """A controller file named in a scenario file is found relative to that file (``--set`` ones: to the working
-    directory); every node of a run then gets the same absolute path."""
-    spec = tree.get("controller")
-    if isinstance(spec, str) and ".py:" in spec:
-        where, _, attr = spec.rpartition(":")
-        if not Path(where).is_absolute():
-            tree["controller"] = f"{(folder / where).resolve()}:{attr}"
+FILE_SPEC_FIELDS = ("controller", *CHANNEL_MODEL_FIELDS)
+"""The fields that may name a user's ``path/to/file.py:attr``."""
+
+
+def _anchor_files(tree: dict[str, Any], folder: Path) -> None:
+    """A ``file.py:attr`` named in a scenario file (a controller, a multipath model, a receiver) is found relative to
+    that file (``--set`` ones: to the working directory); every node of a run then gets the same absolute path."""
+    for field in FILE_SPEC_FIELDS:
+        found = _find(tree, field)
+        if found is None:
+            continue
+        table, key = found
+        spec = table[key]
+        if isinstance(spec, str) and ".py:" in spec:
+            where, _, attr = spec.rpartition(":")
+            if not Path(where).is_absolute():
+                table[key] = f"{(folder / where).resolve()}:{attr}"
 
 
 def _source_text(source: str | Path) -> tuple[str, str]:

@@ -316,24 +316,42 @@ def test_the_noisy_map_does_not_know_the_random_shadowing_field() -> None:
 
 
 def test_channel_models_and_receivers_are_registered_by_name() -> None:
-    """The scenario accepts exactly the registered names; each model gives finite gains of the right shape."""
-    from typing import get_args, get_type_hints
-
+    """The scenario accepts every registered name and refuses another; each built-in satisfies its protocol and
+    gives finite gains of the right shape."""
     from commnav_swarm.environment import channel_params
-    from commnav_swarm.model.channel import MULTIPATH_MODELS, RECEIVERS, ChannelModel
-    from commnav_swarm.scenario import Channel, load
+    from commnav_swarm.model.channel import (
+        MULTIPATH_MODELS,
+        RECEIVERS,
+        ChannelModel,
+        MultipathModel,
+        ReceiverModel,
+    )
+    from commnav_swarm.scenario import ScenarioError, load
 
-    hints = get_type_hints(Channel)
-    assert set(get_args(hints["multipath"])) == set(MULTIPATH_MODELS)
-    assert set(get_args(hints["receiver"])) == set(RECEIVERS)
     points = np.array([[0.0, 0.0], [3.0, 4.0]])
     for name in MULTIPATH_MODELS:
         s = load("fig4", [f"channel.multipath={name}"])
         model = ChannelModel(channel_params(s), s.seed)
+        assert isinstance(model.multipath, MultipathModel)
         mean, snr = model.base_snr_db([0, 1], points, 7)
         _, robot = model.robot_snr_db([(0, 1)], points[:1], points[1:], 7)
         assert snr.shape == mean.shape == (2,) and robot.shape == (1,) and np.isfinite([*snr, *robot]).all()
         assert model.multipath_db.shape == model.mean_map_db().shape
+    for name in RECEIVERS:
+        s = load("fig4", [f"channel.receiver={name}"])
+        assert isinstance(ChannelModel(channel_params(s), s.seed).receiver, ReceiverModel)
+    with pytest.raises(ScenarioError, match=r"channel\.receiver: 'nosuch' is not one of 'threshold', 'noise'"):
+        load("fig4", ["channel.receiver=nosuch"])
+
+
+def test_only_the_per_packet_model_draws_base_gains_per_packet() -> None:
+    """``per_packet`` is the property a site survey asks of a model, instead of testing its type: a per-packet draw
+    is keyed by the link, so two robots at one place differ; a model of position gives them one gain."""
+    points = np.array([[3.0, 4.0], [3.0, 4.0]])
+    for name in ("none", "static_field", "per_packet", "sum_of_sinusoids"):
+        ch = model(multipath=name, rician_k_base=2.0)
+        gains = ch.base_snr_db([0, 1], points, 3)[1]
+        assert ch.multipath.per_packet == (name == "per_packet") == (gains[0] != gains[1])
 
 
 # --- channel.nlos_k: the K of links whose line of sight an obstacle blocks ---------------------------------------

@@ -27,6 +27,8 @@ def still(obs):
 class Blackout:
     """Multipath that fades every base link by 200 dB (robot links untouched): no uplink ever arrives."""
 
+    per_packet = False  # a function of position (trivially), not a fresh draw per packet
+
     def map_db(self, ch):
         n = ch.grid.axis_m.size
         return np.zeros((n, n))
@@ -36,6 +38,16 @@ class Blackout:
 
     def robot_db(self, ch, pairs, a_m, b_m, step):
         return np.zeros(len(pairs))
+
+
+class Partial:
+    """A multipath model written before the protocol had per_packet, without robot_db."""
+
+    def map_db(self, ch):
+        return 0.0
+
+    def base_db(self, ch, robots, points_m, step):
+        return 0.0
 '''
 ENTRY_POINTS = """\
 [commnav_swarm.controllers]
@@ -45,6 +57,7 @@ paper-nf = commnav_tinyplug:still
 [commnav_swarm.multipath]
 blackout = commnav_tinyplug:Blackout
 broken = commnav_tinyplug:NoSuchModel
+partial = commnav_tinyplug:Partial
 """
 
 
@@ -96,6 +109,7 @@ def test_commnav_plugins_lists_what_is_registered_and_where_from(plugin_env: dic
     assert rows["controllers", "still", source]["target"] == "commnav_tinyplug:still"
     assert rows["controllers", "still", source]["shadowed_by"] is None
     assert rows["multipath", "blackout", source]["target"] == "commnav_tinyplug:Blackout"
+    assert rows["receivers", "noise", "built-in"]["target"] == "commnav_swarm.model.channel:NoiseReceiver"
     assert rows["controllers", "paper-nf", source]["shadowed_by"] == "built-in"  # a built-in name always wins
     assert rows["controllers", "paper-nf", "built-in"]["shadowed_by"] is None
     text = commnav(plugin_env, "plugins").stdout
@@ -121,6 +135,11 @@ def test_a_plugin_that_cannot_load_is_one_usage_error(plugin_env: dict[str, str]
     assert proc.stderr.strip().splitlines() == [
         f"commnav: error: channel.multipath 'broken': the entry point commnav_tinyplug:NoSuchModel of {DIST} "
         f"{VERSION} cannot be loaded (AttributeError: module 'commnav_tinyplug' has no attribute 'NoSuchModel')"
+    ]
+    partial = commnav(plugin_env, "sim", "--steps", "5", "--set", "channel.multipath=partial")
+    assert partial.returncode == 2 and partial.stderr.strip().splitlines() == [
+        f"commnav: error: channel.multipath 'partial': the entry point commnav_tinyplug:Partial of {DIST} {VERSION} "
+        "is not a MultipathModel (commnav_swarm.model.channel): it has no per_packet, robot_db"
     ]
     unknown = commnav(plugin_env, "sim", "--steps", "5", "--set", "controller=nosuch")
     assert "controller 'nosuch': expected one of paper-nf, nf-no-comm, cbf-connectivity, still," in unknown.stderr

@@ -69,7 +69,7 @@ def _set(tree: dict, dotted: str, value) -> dict:
     ("dotted", "value", "why"),
     [
         ("robots.0.radius_m", -1.0, "less than or equal to the minimum"),
-        ("channel.multipath", "nosuch", "is not one of"),
+        ("channel.multipath", "nosuch", "is not valid under any of the given schemas"),  # a name, nor where:attr
         ("channel.nosuch_db", 1.0, "Additional properties"),
         ("steps", "many", "is not of type 'integer'"),
         ("channel.rician_k", "two", "is not of type 'number'"),
@@ -81,6 +81,17 @@ def test_a_malformed_scenario_fails_the_schema(validator, dotted: str, value, wh
     assert errors and any(why in e for e in errors), errors
     with pytest.raises(scenario_mod.ScenarioError):  # what the schema refuses, loading refuses too
         scenario_mod.from_builtins(_set(fig4, dotted, value))
+
+
+def test_the_schema_offers_the_channel_models_and_accepts_a_users(validator) -> None:
+    """An editor completes channel.multipath and channel.receiver from the registered names and accepts a user's
+    ``where:attr`` model."""
+    channel = scenario_mod.json_schema()["$defs"]["Channel"]["properties"]
+    assert {"none", "static_field", "per_packet", "sum_of_sinusoids"} <= set(channel["multipath"]["anyOf"][0]["enum"])
+    assert {"threshold", "noise"} <= set(channel["receiver"]["anyOf"][0]["enum"])
+    fig4 = json.loads(scenario_mod.to_json(scenario_mod.load("fig4")))
+    mine = _set(_set(fig4, "channel.multipath", "models/fade.py:Fade"), "channel.receiver", "my_rx:Erasure")
+    assert [e.message for e in validator.iter_errors(mine)] == []
 
 
 def test_a_whole_scenario_without_extends_needs_its_required_tables(validator) -> None:

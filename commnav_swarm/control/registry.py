@@ -10,9 +10,6 @@ then guards only the physical bodies and the workspace edge.
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
-import sys
 import sysconfig
 import traceback
 from collections.abc import Callable
@@ -95,17 +92,11 @@ def load_controller(spec: str) -> Controller:
     if entry_point is not None:
         obj, attr = plugins.load(entry_point, "controllers"), entry_point.value
     else:
-        where, sep, attr = spec.rpartition(":")
-        if not sep or not where or not attr:
+        if not plugins.is_spec(spec):
             raise UsageError(
-                f"controller {spec!r}: expected one of {', '.join(plugins.names('controllers'))}, "
-                "package.module:attr or path/file.py:attr"
+                f"controller {spec!r}: expected one of {', '.join(plugins.names('controllers'))}, {plugins.SPEC_FORMS}"
             )
-        module = _import(where, spec)
-        try:
-            obj = getattr(module, attr)
-        except AttributeError:
-            raise UsageError(f"controller {spec!r}: {where} has no attribute {attr!r}") from None
+        obj, attr = plugins.load_spec(spec, "controller"), spec.rpartition(":")[2]
     if isinstance(obj, type):
         try:
             obj = obj()
@@ -127,32 +118,6 @@ def check_controller(spec: str) -> None:
     The controller is built as :func:`load_controller` builds it and dropped: a run builds its own (a controller may
     keep state from step to step, so one instance must not serve two runs)."""
     load_controller(spec)
-
-
-def _import(where: str, spec: str) -> Any:
-    if where.endswith(".py"):
-        path = Path(where).expanduser().resolve()
-        if not path.is_file():
-            raise UsageError(f"controller {spec!r}: no such file {path}")
-        name = f"commnav_user_controller_{abs(hash(str(path)))}"
-        if name in sys.modules:
-            return sys.modules[name]
-        module_spec = importlib.util.spec_from_file_location(name, path)
-        assert module_spec is not None and module_spec.loader is not None
-        module = importlib.util.module_from_spec(module_spec)
-        sys.modules[name] = module
-        try:
-            module_spec.loader.exec_module(module)
-        except Exception as exc:
-            del sys.modules[name]
-            raise UsageError(
-                f"controller {spec!r}: {path.name} failed to import ({type(exc).__name__}: {exc})"
-            ) from None
-        return module
-    try:
-        return importlib.import_module(where)
-    except Exception as exc:
-        raise UsageError(f"controller {spec!r}: cannot import {where} ({type(exc).__name__}: {exc})") from None
 
 
 _HARNESS_FILES = (str(Path(__file__).resolve().parent / "harness.py"), str(Path(__file__).resolve()))

@@ -68,8 +68,10 @@ step (the paper's footnote 2); every field is a pure function of its key, so any
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -101,8 +103,8 @@ class ChannelParams:
     decorrelation_distance_m: float
     rician_k_base: float
     rician_k_robot: float
-    multipath: str  # a name in MULTIPATH_MODELS
-    receiver: str  # a name in RECEIVERS
+    multipath: str  # a name in MULTIPATH_MODELS, of a plugin, or module:attr (see MultipathModel)
+    receiver: str  # a name in RECEIVERS, of a plugin, or module:attr (see ReceiverModel)
     carrier_hz: float
     doppler_hz: float
     scatterers: int
@@ -277,9 +279,17 @@ class ChannelModel:
     Pure and deterministic: every process that builds it from the same scenario and seed gets identical fields.
     """
 
-    def __init__(self, params: ChannelParams, seed: int, multipath_model: type | None = None) -> None:
-        """``multipath_model``: the class of ``params.multipath`` when it is not a built-in (a plugin's, resolved
-        outside the model by :func:`commnav_swarm.plugins.multipath_model`)."""
+    def __init__(
+        self,
+        params: ChannelParams,
+        seed: int,
+        multipath: Callable[[], MultipathModel] | None = None,
+        receiver: Callable[[ChannelParams], ReceiverModel] | None = None,
+    ) -> None:
+        """``multipath`` and ``receiver`` build the models ``params.multipath`` and ``params.receiver`` name (a
+        class, or any factory); left out, the name must be a built-in (:data:`MULTIPATH_MODELS`,
+        :data:`RECEIVERS`). A plugin's or a ``module:attr`` model is resolved outside the model, by
+        :func:`commnav_swarm.plugins.model_factory`."""
         self.params = params
         self.seed = seed
         self.grid = Grid.covering(params.workspace_radius_m, params.map_resolution_m)
@@ -292,8 +302,8 @@ class ChannelModel:
         self.wave_number = wave_number(params.carrier_hz)
         self._waves: dict[tuple[int, int], np.ndarray] = {}
         self._pair_waves: tuple[tuple, np.ndarray, np.ndarray] | None = None
-        self.multipath = (multipath_model or MULTIPATH_MODELS[params.multipath])()
-        self.receiver = RECEIVERS[params.receiver](params)
+        self.multipath: MultipathModel = (multipath or _built_in(MULTIPATH_MODELS, "multipath", params.multipath))()
+        self.receiver: ReceiverModel = (receiver or _built_in(RECEIVERS, "receiver", params.receiver))(params)
 
     @cached_property
     def multipath_db(self) -> np.ndarray:
@@ -444,31 +454,88 @@ def delivered(snr_db: np.ndarray | float, threshold_db: float) -> np.ndarray | b
     return np.asarray(snr_db) > threshold_db
 
 
-# --- multipath models and receivers, registered by name ---------------------------------------------------------
+# --- multipath models and receivers: the protocols, and the built-ins registered by name --------------------------
+
+
+@runtime_checkable
+class MultipathModel(Protocol):
+    """How the Rician gain g of Eq. 9 varies (``channel.multipath``): given a batch of links, both ends' positions
+    and the step, the gain of each link in dB (10 log10 g, g of unit mean) that the channel adds to its mean SNR.
+
+    ``ch`` is the run's :class:`ChannelModel` (its ``seed``, ``params`` and ``grid``). Every method is vectorised
+    over the batch and must be a pure function of the seed, the links, the positions and the step (draw with
+    :mod:`commnav_swarm.model.keyed_random`), so every process that evaluates a link agrees, whatever else it
+    evaluated before. A model is a class built with no arguments, one per channel; a class that subclasses this
+    protocol inherits the attributes' defaults.
+    """
+
+    per_packet: bool = False
+    """Whether a base link's gain is a fresh draw per packet and step, keyed by the link (True), rather than a
+    function of where the robot stands (False: every robot at one place and step sees one gain, and ``base_db``
+    does not read ``robots``). A site survey (``knowledge = "learned"``) measures a model of position where it
+    stands, and draws gains of its own for a per-packet one; the true map holds 0 dB for a per-packet model."""
+
+    def map_db(self, ch: ChannelModel) -> np.ndarray:
+        """The base links' gain at every cell centre of ``ch.grid`` at step 0, (n, n) indexed [row = y, col = x]:
+        the multipath part of the true map (zeros for a per-packet model: its mean)."""
+        ...
+
+    def base_db(self, ch: ChannelModel, robots: Sequence[int], points_m: np.ndarray, step: int) -> np.ndarray:
+        """The gains (P,) of the links between the base and ``robots`` standing at ``points_m`` (P, 2)."""
+        ...
+
+    def robot_db(
+        self, ch: ChannelModel, pairs: Sequence[tuple[int, int]], a_m: np.ndarray, b_m: np.ndarray, step: int
+    ) -> np.ndarray:
+        """The gains (P,) of robot–robot links ``pairs`` (i, j) with ends at ``a_m`` and ``b_m`` (P, 2); both
+        directions of a link must see one value."""
+        ...
+
+
+@runtime_checkable
+class ReceiverModel(Protocol):
+    """What a receiver does with a packet (``channel.receiver``); a class built with the channel's
+    :class:`ChannelParams`. Pure functions of their arguments, like a :class:`MultipathModel`."""
+
+    def floor_db(self, threshold_db: float) -> float:
+        """The SNR a packet must exceed to be kept, on a link whose planning threshold is ``threshold_db``."""
+        ...
+
+    def delivered(self, snr_db: np.ndarray | float, threshold_db: float) -> np.ndarray | bool:
+        """Whether packets received at ``snr_db`` are kept, on a link of planning threshold ``threshold_db``."""
+        ...
+
+    def noise_variance_m2(self, snr_db: float) -> float:
+        """Per-axis variance of the noise on a kept packet's measurement content at ``snr_db`` (0: exact)."""
+        ...
 
 
 class NoMultipath:
     """No fading: the instantaneous SNR is the mean of Eq. 10."""
 
+    per_packet = False
+
     def map_db(self, ch: ChannelModel) -> np.ndarray:
         n = ch.grid.axis_m.size
         return np.zeros((n, n))
 
-    def base_db(self, ch: ChannelModel, robots: list[int], points_m: np.ndarray, step: int) -> np.ndarray:
+    def base_db(self, ch: ChannelModel, robots: Sequence[int], points_m: np.ndarray, step: int) -> np.ndarray:
         return np.zeros(len(np.atleast_2d(points_m)))
 
-    def robot_db(self, ch: ChannelModel, pairs: list[tuple[int, int]], a_m, b_m, step: int) -> np.ndarray:
+    def robot_db(self, ch: ChannelModel, pairs: Sequence[tuple[int, int]], a_m, b_m, step: int) -> np.ndarray:
         return np.zeros(len(pairs))
 
 
 class PerPacket(NoMultipath):
     """A fresh Rician draw (Eq. 9) per packet and step on every link."""
 
-    def base_db(self, ch: ChannelModel, robots: list[int], points_m: np.ndarray, step: int) -> np.ndarray:
+    per_packet = True
+
+    def base_db(self, ch: ChannelModel, robots: Sequence[int], points_m: np.ndarray, step: int) -> np.ndarray:
         k = np.broadcast_to(link_k_factor(ch.params.rician_k_base, ch._base[None], points_m, ch.params), len(robots))
         return np.array([ch.fading_db(BASE_NODE, j, step, float(kj)) for j, kj in zip(robots, k, strict=True)])
 
-    def robot_db(self, ch: ChannelModel, pairs: list[tuple[int, int]], a_m, b_m, step: int) -> np.ndarray:
+    def robot_db(self, ch: ChannelModel, pairs: Sequence[tuple[int, int]], a_m, b_m, step: int) -> np.ndarray:
         k = np.broadcast_to(link_k_factor(ch.params.rician_k_robot, a_m, b_m, ch.params), len(pairs))
         return np.array([ch.fading_db(i, j, step, float(kj)) for (i, j), kj in zip(pairs, k, strict=True)])
 
@@ -476,6 +543,8 @@ class PerPacket(NoMultipath):
 class StaticField(PerPacket):
     """Base links: one Rician gain per map cell, fixed for the run (the "noisy map" of Fig. 5); robot–robot links
     draw per packet."""
+
+    per_packet = False
 
     def map_db(self, ch: ChannelModel) -> np.ndarray:
         n = ch.grid.axis_m.size
@@ -486,7 +555,7 @@ class StaticField(PerPacket):
         gain = rician_gain(k, rng.standard_normal((n, n)), rng.standard_normal((n, n)))
         return 10.0 * np.log10(np.maximum(gain, 1e-300))
 
-    def base_db(self, ch: ChannelModel, robots: list[int], points_m: np.ndarray, step: int) -> np.ndarray:
+    def base_db(self, ch: ChannelModel, robots: Sequence[int], points_m: np.ndarray, step: int) -> np.ndarray:
         rows, cols = ch.grid.cell_index(np.atleast_2d(points_m))
         return ch.multipath_db[rows, cols]
 
@@ -494,27 +563,19 @@ class StaticField(PerPacket):
 class SumOfSinusoids:
     """Clarke/Jakes fields of continuous position and time (module docstring)."""
 
+    per_packet = False
+
     def map_db(self, ch: ChannelModel) -> np.ndarray:
         n = ch.grid.axis_m.size
         pts = ch.grid.points_m.reshape(-1, 2)
         chunks = [ch._base_field_db(pts[i : i + _MAP_CHUNK], 0) for i in range(0, len(pts), _MAP_CHUNK)]
         return np.concatenate(chunks).reshape(n, n)
 
-    def base_db(self, ch: ChannelModel, robots: list[int], points_m: np.ndarray, step: int) -> np.ndarray:
+    def base_db(self, ch: ChannelModel, robots: Sequence[int], points_m: np.ndarray, step: int) -> np.ndarray:
         return ch._base_field_db(points_m, step)
 
-    def robot_db(self, ch: ChannelModel, pairs: list[tuple[int, int]], a_m, b_m, step: int) -> np.ndarray:
-        return ch._robot_field_db(pairs, a_m, b_m, step)
-
-
-MULTIPATH_MODELS: dict[str, type] = {
-    "none": NoMultipath,
-    "static_field": StaticField,
-    "per_packet": PerPacket,
-    "sum_of_sinusoids": SumOfSinusoids,
-}
-"""Name (``channel.multipath``) → model with ``map_db``, ``base_db`` and ``robot_db`` (gains in dB to add to the
-mean SNR). A new model is one class here and its name in this table."""
+    def robot_db(self, ch: ChannelModel, pairs: Sequence[tuple[int, int]], a_m, b_m, step: int) -> np.ndarray:
+        return ch._robot_field_db(list(pairs), a_m, b_m, step)
 
 
 class ThresholdReceiver:
@@ -547,6 +608,29 @@ class NoiseReceiver(ThresholdReceiver):
         return self.params.noise_variance_at_0db_m2 * 10.0 ** (-snr_db / 10.0)
 
 
-RECEIVERS: dict[str, type[ThresholdReceiver]] = {"threshold": ThresholdReceiver, "noise": NoiseReceiver}
-"""Name (``channel.receiver``) → receiver class, built with the channel's parameters: ``floor_db(threshold_db)``,
-``delivered(snr_db, threshold_db)`` and ``noise_variance_m2(snr_db)``."""
+MULTIPATH_MODELS: dict[str, Callable[[], MultipathModel]] = {
+    "none": NoMultipath,
+    "static_field": StaticField,
+    "per_packet": PerPacket,
+    "sum_of_sinusoids": SumOfSinusoids,
+}
+"""The built-in multipath models by name (``channel.multipath``): the one place they are registered. Installed
+packages add more by entry point and a scenario may name a user's ``module:attr`` (:mod:`commnav_swarm.plugins`)."""
+
+RECEIVERS: dict[str, Callable[[ChannelParams], ReceiverModel]] = {
+    "threshold": ThresholdReceiver,
+    "noise": NoiseReceiver,
+}
+"""The built-in receivers by name (``channel.receiver``), each built with the channel's parameters; installed
+packages and ``module:attr`` add more as for :data:`MULTIPATH_MODELS`."""
+
+
+def _built_in(table: dict[str, Callable], field: str, name: str) -> Callable:
+    """The built-in ``table[name]``; ValueError naming the field for a name that needs the plugin registry."""
+    try:
+        return table[name]
+    except KeyError:
+        raise ValueError(
+            f"channel.{field} {name!r} is not a built-in ({', '.join(table)}): build the channel with its factory "
+            "from commnav_swarm.plugins.model_factory"
+        ) from None

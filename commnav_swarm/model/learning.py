@@ -42,7 +42,6 @@ from commnav_swarm.model.channel import (
     ChannelModel,
     ChannelParams,
     Grid,
-    PerPacket,
     link_k_factor,
     los_attenuation_db,
     rician_gain,
@@ -284,11 +283,12 @@ def survey_points_m(params: ChannelParams, n: int, seed: int) -> np.ndarray:
 
 def survey_snr_db(channel: ChannelModel, points_m: np.ndarray, seed: int) -> np.ndarray:
     """The SNR a site survey measures at ``points_m``: the true channel with its multipath (Eq. 9–10) — the
-    multipath model's value at each point (a per-packet model draws a fresh Rician gain per point, keyed by
-    (seed, SITE_SURVEY_FADING))."""
+    multipath model's value at each point (a model whose
+    :attr:`~commnav_swarm.model.channel.MultipathModel.per_packet` is set draws a fresh Rician gain per point
+    instead, keyed by (seed, SITE_SURVEY_FADING))."""
     pts = np.atleast_2d(np.asarray(points_m, dtype=float))
     mean = channel.base_mean_snr_db(pts)
-    if type(channel.multipath) is PerPacket:
+    if channel.multipath.per_packet:
         rng = field_generator(seed, Purpose.SITE_SURVEY_FADING)
         k = link_k_factor(channel.params.rician_k_base, np.asarray([channel.params.base_m]), pts, channel.params)
         g = rician_gain(k, rng.standard_normal(len(pts)), rng.standard_normal(len(pts)))
