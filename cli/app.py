@@ -563,8 +563,9 @@ def health(
 def plugins(
     json_out: Annotated[bool, typer.Option("--json", help="Print one JSON list of the names.")] = False,
 ) -> None:
-    """List the controllers and multipath models a scenario can name: built-in, or registered by an installed
-    package (entry points commnav_swarm.controllers, commnav_swarm.multipath), and where each comes from."""
+    """List the controllers, multipath models and receivers a scenario can name: built-in, or registered by an
+    installed package (entry points commnav_swarm.controllers, commnav_swarm.multipath, commnav_swarm.receivers),
+    and where each comes from."""
     from commnav_swarm.plugins import GROUPS, registered
 
     rows = [row for kind in GROUPS for row in registered(kind)]
