@@ -135,3 +135,31 @@ print(json.dumps([built_ins, groups]))
     built_ins, groups = json.loads(out.stdout)
     assert built_ins == []
     assert groups == ["commnav_swarm.multipath"]
+
+
+def test_no_code_outside_the_channel_model_names_a_built_in_model_class() -> None:
+    """What a part of the code needs to know of a model is a protocol attribute (``multipath.per_packet``), never a
+    test of its class: such a test is false for a user's model that behaves the same (or a subclass)."""
+    import ast
+
+    import commnav_swarm
+    from commnav_swarm.model.channel import MULTIPATH_MODELS, RECEIVERS
+
+    classes = {getattr(cls, "__name__", "") for cls in (*MULTIPATH_MODELS.values(), *RECEIVERS.values())}
+    package = Path(commnav_swarm.__file__).parent
+    found = []
+    for path in sorted(package.rglob("*.py")):
+        if path == package / "model" / "channel.py":
+            continue
+        for node in ast.walk(ast.parse(path.read_text("utf-8"))):
+            if isinstance(node, ast.Name):
+                named = node.id
+            elif isinstance(node, ast.Attribute):
+                named = node.attr
+            elif isinstance(node, ast.alias):
+                named = node.name
+            else:
+                continue
+            if named in classes:
+                found.append(f"{path.relative_to(package)}:{node.lineno}: {named}")
+    assert found == []
