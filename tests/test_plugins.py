@@ -1,5 +1,5 @@
-"""Plugins the Python way: a pip-installed package adds controllers and multipath models through entry points,
-`commnav plugins` lists them with where they come from, and a scenario uses them by name."""
+"""Plugins the Python way: a pip-installed package adds controllers, multipath models and receivers through entry
+points, `commnav plugins` lists them with where they come from, and a scenario uses them by name."""
 
 from __future__ import annotations
 
@@ -40,6 +40,22 @@ class Blackout:
         return np.zeros(len(pairs))
 
 
+class Deaf:
+    """A receiver that keeps no packet."""
+
+    def __init__(self, params):
+        self.params = params
+
+    def floor_db(self, threshold_db):
+        return threshold_db
+
+    def delivered(self, snr_db, threshold_db):
+        return np.zeros(np.shape(snr_db), dtype=bool) if np.ndim(snr_db) else False
+
+    def noise_variance_m2(self, snr_db):
+        return 0.0
+
+
 class Partial:
     """A multipath model written before the protocol had per_packet, without robot_db."""
 
@@ -58,6 +74,9 @@ paper-nf = commnav_tinyplug:still
 blackout = commnav_tinyplug:Blackout
 broken = commnav_tinyplug:NoSuchModel
 partial = commnav_tinyplug:Partial
+
+[commnav_swarm.receivers]
+deaf = commnav_tinyplug:Deaf
 """
 
 
@@ -110,6 +129,7 @@ def test_commnav_plugins_lists_what_is_registered_and_where_from(plugin_env: dic
     assert rows["controllers", "still", source]["shadowed_by"] is None
     assert rows["multipath", "blackout", source]["target"] == "commnav_tinyplug:Blackout"
     assert rows["receivers", "noise", "built-in"]["target"] == "commnav_swarm.model.channel:NoiseReceiver"
+    assert rows["receivers", "deaf", source]["target"] == "commnav_tinyplug:Deaf"
     assert rows["controllers", "paper-nf", source]["shadowed_by"] == "built-in"  # a built-in name always wins
     assert rows["controllers", "paper-nf", "built-in"]["shadowed_by"] is None
     text = commnav(plugin_env, "plugins").stdout
@@ -127,6 +147,7 @@ def test_a_scenario_names_a_plugins_controller_and_multipath_model(plugin_env: d
     assert by_name["history_sha256"] == summary("controller=commnav_tinyplug:still")["history_sha256"]
     assert by_name["history_sha256"] != summary()["history_sha256"]  # paper-nf: the built-in, not the shadow
     assert summary("channel.multipath=blackout")["connected_fraction"] == [0.0] * by_name["robots"]
+    assert summary("channel.receiver=deaf")["connected_fraction"] == [0.0] * by_name["robots"]
 
 
 def test_a_plugin_that_cannot_load_is_one_usage_error(plugin_env: dict[str, str]) -> None:
