@@ -1,5 +1,5 @@
-"""Plugins the Python way: a pip-installed package adds controllers and multipath models through entry points,
-`commnav plugins` lists them with where they come from, and a scenario uses them by name."""
+"""Plugins the Python way: a pip-installed package adds controllers, multipath models and receivers through entry
+points, `commnav plugins` lists them with where they come from, and a scenario uses them by name."""
 
 from __future__ import annotations
 
@@ -27,6 +27,8 @@ def still(obs):
 class Blackout:
     """Multipath that fades every base link by 200 dB (robot links untouched): no uplink ever arrives."""
 
+    per_packet = False  # a function of position (trivially), not a fresh draw per packet
+
     def map_db(self, ch):
         n = ch.grid.axis_m.size
         return np.zeros((n, n))
@@ -36,6 +38,32 @@ class Blackout:
 
     def robot_db(self, ch, pairs, a_m, b_m, step):
         return np.zeros(len(pairs))
+
+
+class Deaf:
+    """A receiver that keeps no packet."""
+
+    def __init__(self, params):
+        self.params = params
+
+    def floor_db(self, threshold_db):
+        return threshold_db
+
+    def delivered(self, snr_db, threshold_db):
+        return np.zeros(np.shape(snr_db), dtype=bool) if np.ndim(snr_db) else False
+
+    def noise_variance_m2(self, snr_db):
+        return 0.0
+
+
+class Partial:
+    """A multipath model written before the protocol had per_packet, without robot_db."""
+
+    def map_db(self, ch):
+        return 0.0
+
+    def base_db(self, ch, robots, points_m, step):
+        return 0.0
 '''
 ENTRY_POINTS = """\
 [commnav_swarm.controllers]
@@ -45,6 +73,10 @@ paper-nf = commnav_tinyplug:still
 [commnav_swarm.multipath]
 blackout = commnav_tinyplug:Blackout
 broken = commnav_tinyplug:NoSuchModel
+partial = commnav_tinyplug:Partial
+
+[commnav_swarm.receivers]
+deaf = commnav_tinyplug:Deaf
 """
 
 
@@ -96,6 +128,8 @@ def test_commnav_plugins_lists_what_is_registered_and_where_from(plugin_env: dic
     assert rows["controllers", "still", source]["target"] == "commnav_tinyplug:still"
     assert rows["controllers", "still", source]["shadowed_by"] is None
     assert rows["multipath", "blackout", source]["target"] == "commnav_tinyplug:Blackout"
+    assert rows["receivers", "noise", "built-in"]["target"] == "commnav_swarm.model.channel:NoiseReceiver"
+    assert rows["receivers", "deaf", source]["target"] == "commnav_tinyplug:Deaf"
     assert rows["controllers", "paper-nf", source]["shadowed_by"] == "built-in"  # a built-in name always wins
     assert rows["controllers", "paper-nf", "built-in"]["shadowed_by"] is None
     text = commnav(plugin_env, "plugins").stdout
@@ -113,6 +147,7 @@ def test_a_scenario_names_a_plugins_controller_and_multipath_model(plugin_env: d
     assert by_name["history_sha256"] == summary("controller=commnav_tinyplug:still")["history_sha256"]
     assert by_name["history_sha256"] != summary()["history_sha256"]  # paper-nf: the built-in, not the shadow
     assert summary("channel.multipath=blackout")["connected_fraction"] == [0.0] * by_name["robots"]
+    assert summary("channel.receiver=deaf")["connected_fraction"] == [0.0] * by_name["robots"]
 
 
 def test_a_plugin_that_cannot_load_is_one_usage_error(plugin_env: dict[str, str]) -> None:
@@ -121,6 +156,11 @@ def test_a_plugin_that_cannot_load_is_one_usage_error(plugin_env: dict[str, str]
     assert proc.stderr.strip().splitlines() == [
         f"commnav: error: channel.multipath 'broken': the entry point commnav_tinyplug:NoSuchModel of {DIST} "
         f"{VERSION} cannot be loaded (AttributeError: module 'commnav_tinyplug' has no attribute 'NoSuchModel')"
+    ]
+    partial = commnav(plugin_env, "sim", "--steps", "5", "--set", "channel.multipath=partial")
+    assert partial.returncode == 2 and partial.stderr.strip().splitlines() == [
+        f"commnav: error: channel.multipath 'partial': the entry point commnav_tinyplug:Partial of {DIST} {VERSION} "
+        "is not a MultipathModel (commnav_swarm.model.channel): it has no per_packet, robot_db"
     ]
     unknown = commnav(plugin_env, "sim", "--steps", "5", "--set", "controller=nosuch")
     assert "controller 'nosuch': expected one of paper-nf, nf-no-comm, cbf-connectivity, still," in unknown.stderr
