@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from commnav_swarm import sim
-from commnav_swarm.analysis import claims, paper
+from commnav_swarm.analysis import claims, paper, stats
 from commnav_swarm.analysis.report import FIGURES, write_report
 from commnav_swarm.analysis.sweep import run_seed
 from commnav_swarm.presets import OPERATING_POINTS
@@ -237,6 +237,7 @@ def test_interrupted_sweep_resumes_with_only_the_missing_runs(tmp_path: Path) ->
     assert read_csv(out / "results.csv") == read_csv(tmp_path / "fresh" / "results.csv")
 
 
+@pytest.mark.timeout(900)  # ~180 short runs (both operating points and the extensions): ~2 min on a quiet machine
 def test_paper_judges_every_claim_on_paired_seeds_at_both_operating_points(tmp_path: Path) -> None:
     proc = commnav("paper", "--out", str(tmp_path), "--runs", "2", "--steps", "40", "--seed", "3",
                    "--set", "channel.noise_floor_db=0")  # fmt: skip
@@ -287,14 +288,14 @@ def test_paper_judges_every_claim_on_paired_seeds_at_both_operating_points(tmp_p
 
 
 def test_fraction_intervals_are_clipped_and_small_numbers_keep_their_digits() -> None:
-    shares = claims.fraction_interval([1.0, 1.0, 0.9])  # the Student-t interval reaches past 1
+    shares = stats.fraction_interval([1.0, 1.0, 0.9])  # the Student-t interval reaches past 1
     assert shares["ci95"][1] == 1.0 and shares["ci95"][0] < shares["mean"] < 1.0
-    assert claims.interval([1.0, 1.0, 0.9])["ci95"][1] > 1.0  # a quantity without bounds is not clipped
-    steps = claims.nonnegative_interval([0.0, 0.0, 30.0])  # an error, a step count: never below 0
+    assert stats.interval([1.0, 1.0, 0.9])["ci95"][1] > 1.0  # a quantity without bounds is not clipped
+    steps = stats.nonnegative_interval([0.0, 0.0, 30.0])  # an error, a step count: never below 0
     assert steps["ci95"][0] == 0.0 and steps["ci95"][1] > 30.0
-    millimetres = claims.interval([0.0021, 0.0031, 0.0026])
+    millimetres = stats.interval([0.0021, 0.0031, 0.0026])
     assert paper._number(millimetres, digits=2).startswith("0.0026 [")  # not "0.00 [0.00, 0.01]"
-    assert re.fullmatch(r"130\.0 \[\d+\.\d, \d+\.\d\]", paper._number(claims.interval([120.0, 140.0]), digits=1))
+    assert re.fullmatch(r"130\.0 \[\d+\.\d, \d+\.\d\]", paper._number(stats.interval([120.0, 140.0]), digits=1))
 
 
 @pytest.mark.slow

@@ -51,7 +51,7 @@ import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from commnav_swarm.analysis.sweep import mean_ci95
+from commnav_swarm.analysis.stats import fraction_interval, interval, nonnegative_interval
 from commnav_swarm.metrics import CONSIDERABLE_LOSS
 
 MIN_RUNS = 10
@@ -61,50 +61,6 @@ SMALL_SURVEY_SHARE = 0.05
 
 Summaries = list[dict[str, Any]]
 """Run summaries (``commnav sim --json`` objects) of one experiment, in run order (run r: seed of run r)."""
-
-
-FRACTION = (0.0, 1.0)
-"""The range of a share (connected fraction, share of cells): its interval is clipped to it."""
-NON_NEGATIVE = (0.0, math.inf)
-"""The range of an error, a step or a count: its interval is clipped at 0 (a difference's is not)."""
-
-
-SIGNIFICANT = 2
-"""A printed interval shows at least this many significant digits of its mean and of its half-width, so a verdict
-that rests on 2.6 mm is not printed as 0.00."""
-MAX_DECIMALS = 6
-
-
-def decimals(*values: float, at_least: int = 0) -> int:
-    """Decimals that show :data:`SIGNIFICANT` significant digits of the smallest non-zero |value|."""
-    sizes = [abs(v) for v in values if v is not None and math.isfinite(v)]
-    sizes = [v for v in sizes if v > 1e-9 * max(sizes, default=0.0)]  # 0, and rounding noise such as 1e-18
-    if not sizes:
-        return at_least
-    return min(MAX_DECIMALS, max(at_least, SIGNIFICANT - 1 - math.floor(math.log10(min(sizes)))))
-
-
-def interval(values: Sequence[float], bounds: tuple[float, float] | None = None) -> dict[str, Any]:
-    """Mean, 95 % interval and count of finite values; the interval clipped to ``bounds`` (the quantity's range:
-    the Student-t interval of shares near 1 would otherwise claim more than 100 %)."""
-    finite = [float(v) for v in values if v is not None and math.isfinite(float(v))]
-    if not finite:
-        return {"mean": None, "ci95": [None, None], "n": 0}
-    mean, half = mean_ci95(finite)
-    low, high = mean - half, mean + half
-    if bounds is not None:
-        low, high = max(low, bounds[0]), min(high, bounds[1])
-    return {"mean": mean, "ci95": [low, high], "n": len(finite)}
-
-
-def nonnegative_interval(values: Sequence[float]) -> dict[str, Any]:
-    """:func:`interval` of a quantity that cannot be negative (an error, a step, a count), clipped at 0."""
-    return interval(values, NON_NEGATIVE)
-
-
-def fraction_interval(values: Sequence[float]) -> dict[str, Any]:
-    """:func:`interval` of shares, clipped to [0, 1]."""
-    return interval(values, FRACTION)
 
 
 def differences(a: Summaries, b: Summaries, metric: Callable[[dict[str, Any]], float]) -> dict[int, float]:

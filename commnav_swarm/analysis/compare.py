@@ -13,7 +13,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from commnav_swarm.analysis.claims import FRACTION, NON_NEGATIVE, decimals, interval
+from commnav_swarm.analysis.stats import FRACTION, NON_NEGATIVE, decimals, interval
 from commnav_swarm.errors import UsageError
 
 

@@ -19,9 +19,10 @@ from typing import Any
 import numpy as np
 
 from commnav_swarm import sim
-from commnav_swarm.analysis import claims, report
+from commnav_swarm.analysis import claims, report, stats
 from commnav_swarm.analysis.executors import Executor
-from commnav_swarm.analysis.sweep import Point, SweepSpec, ci_bars, mean_ci95, run_sweep
+from commnav_swarm.analysis.stats import ci_bars, mean_ci95
+from commnav_swarm.analysis.sweep import Point, SweepSpec, run_sweep
 from commnav_swarm.errors import UsageError
 from commnav_swarm.history import History
 from commnav_swarm.presets import OPERATING_POINTS, PAPER_PRESETS, RECEDING_PRESETS
@@ -210,7 +211,7 @@ def judge_point(
     ]
     for claim, summaries in judged:
         claim["operating_point"] = point
-        claim["margin_db"] = claims.interval([claims.margin(s) for s in summaries])
+        claim["margin_db"] = stats.interval([claims.margin(s) for s in summaries])
     return [claim for claim, _ in judged]
 
 
@@ -287,7 +288,7 @@ def awareness_extension(out: Path, runs: int, experiment: Experiment) -> dict[st
     claim["preset"] = AWARENESS_PRESET
     claim["swept"] = "channel.gamma0_db"
     every = [s for _, s in outcome.summaries]
-    claim["margin_db"] = claims.interval([claims.margin(s) for s in every])
+    claim["margin_db"] = stats.interval([claims.margin(s) for s in every])
     claim["operating_point"] = "swept"
     shutil.copyfile(out / "runs" / "ext_awareness" / "results.csv", out / "ext_awareness.csv")
     _save(awareness_figure(by_k, runs), out / "ext_awareness.png")
@@ -351,8 +352,8 @@ def _plot_learning(results: dict[str, dict[str, Any]], path: Path, runs: int) ->
         xs = [int(n) for n in r["learned"]]
         for col, (label, metric) in enumerate(metrics_):
             ax = axes[row, col]
-            stats = [mean_ci95([metric(s) for s in r["learned"][n]]) for n in r["learned"]]
-            ax.errorbar(xs, [m for m, _ in stats], yerr=[h for _, h in stats], marker="o", capsize=3,
+            learned = [mean_ci95([metric(s) for s in r["learned"][n]]) for n in r["learned"]]
+            ax.errorbar(xs, [m for m, _ in learned], yerr=[h for _, h in learned], marker="o", capsize=3,
                         label="learned (end of run)")  # fmt: skip
             if col == 2:
                 start = [mean_ci95([float(s["map_rmse_db_start"]) for s in r["learned"][n]]) for n in r["learned"]]
@@ -401,12 +402,12 @@ def k_sweep_figure(by_k: dict[str, claims.Summaries], title: str):
     robots = len(by_k[ks[0]][0]["connected_fraction"])
     lowest = 1.0
     for j in range(robots):
-        stats = [mean_ci95([s["connected_fraction"][j] for s in by_k[k]]) for k in ks]
-        lowest = min(lowest, *(max(m - h, 0.0) for m, h in stats))
+        per_k = [mean_ci95([s["connected_fraction"][j] for s in by_k[k]]) for k in ks]
+        lowest = min(lowest, *(max(m - h, 0.0) for m, h in per_k))
         ax.errorbar(
             [float(k) for k in ks],
-            [100 * m for m, _ in stats],
-            yerr=ci_bars(stats),
+            [100 * m for m, _ in per_k],
+            yerr=ci_bars(per_k),
             marker="o",
             capsize=3,
             label=f"robot {j}",
@@ -429,7 +430,7 @@ def _number(iv: dict[str, Any], unit: str = "", scale: float = 1.0, digits: int 
         return "—"
     lo, hi = iv["ci95"]
     mean = scale * iv["mean"]
-    d = claims.decimals(mean, scale * (hi - lo) / 2, at_least=digits)
+    d = stats.decimals(mean, scale * (hi - lo) / 2, at_least=digits)
     return f"{mean:.{d}f}{unit} [{scale * lo:.{d}f}, {scale * hi:.{d}f}]"
 
 
@@ -441,7 +442,7 @@ def _deciding_text(c: dict[str, Any]) -> str:
         if isinstance(value, dict):
             parts.append(f"`{key}` = {_number(value, digits=0)} (n = {value['n']})")
         elif isinstance(value, float):
-            parts.append(f"`{key}` = {value:.{claims.decimals(value)}f}")
+            parts.append(f"`{key}` = {value:.{stats.decimals(value)}f}")
         else:
             parts.append(f"`{key}` = {value}")
     return "; ".join(parts)

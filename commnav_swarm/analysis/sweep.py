@@ -354,22 +354,6 @@ def write_failures(path: Path, failures: list[dict[str, Any]]) -> None:
     write_atomically(path, write)
 
 
-def mean_ci95(values: list[float]) -> tuple[float, float]:
-    """Mean and the half-width of its 95 % confidence interval (Student t)."""
-    import numpy as np
-    from scipy import stats
-
-    a = np.asarray(values, dtype=float)
-    if a.size < 2:
-        return float(a.mean()), 0.0
-    return float(a.mean()), float(stats.t.ppf(0.975, a.size - 1) * a.std(ddof=1) / np.sqrt(a.size))
-
-
-def ci_bars(stats: list[tuple[float, float]]) -> list[list[float]]:
-    """Asymmetric error bars in % for (mean, 95 % half-width) of fractions, clipped to [0, 100] %."""
-    return [[100 * min(h, m) for m, h in stats], [100 * min(h, 1 - m) for m, h in stats]]
-
-
 def _number(text: Any) -> float | str:
     try:
         return float(text)
