@@ -11,7 +11,10 @@ from pathlib import Path
 
 import pytest
 
-MODELS = '''
+from tests.test_plugins import BLACKOUT
+
+MODELS = (
+    '''
 import numpy as np
 
 from commnav_swarm.model.channel import SumOfSinusoids, ThresholdReceiver
@@ -21,21 +24,9 @@ class MySinusoids(SumOfSinusoids):
     """The built-in Clarke/Jakes field as a user's class: the run must be the built-in's, bit for bit."""
 
 
-class Blackout:
-    """Fades every base link by 200 dB: no uplink ever arrives."""
-
-    per_packet = False
-
-    def map_db(self, ch):
-        n = ch.grid.axis_m.size
-        return np.zeros((n, n))
-
-    def base_db(self, ch, robots, points_m, step):
-        return np.full(len(np.atleast_2d(points_m)), -200.0)
-
-    def robot_db(self, ch, pairs, a_m, b_m, step):
-        return np.zeros(len(pairs))
-
+'''
+    + BLACKOUT
+    + '''
 
 class Deaf(ThresholdReceiver):
     """A receiver that keeps no packet."""
@@ -43,6 +34,7 @@ class Deaf(ThresholdReceiver):
     def delivered(self, snr_db, threshold_db):
         return np.zeros(np.shape(snr_db), dtype=bool) if np.ndim(snr_db) else False
 '''
+)
 
 
 @pytest.fixture

@@ -15,15 +15,7 @@ from pathlib import Path
 import pytest
 
 DIST, VERSION = "commnav-tinyplug", "0.1"
-MODULE = '''
-import numpy as np
-
-
-def still(obs):
-    """Every controlled robot stays where it is."""
-    return np.zeros((len(obs.controlled), 2))
-
-
+BLACKOUT = '''
 class Blackout:
     """Multipath that fades every base link by 200 dB (robot links untouched): no uplink ever arrives."""
 
@@ -38,7 +30,21 @@ class Blackout:
 
     def robot_db(self, ch, pairs, a_m, b_m, step):
         return np.zeros(len(pairs))
+'''
+"""A multipath model (source) that no uplink survives; the plugin package and a user's models file both hold it."""
+MODULE = (
+    '''
+import numpy as np
 
+
+def still(obs):
+    """Every controlled robot stays where it is."""
+    return np.zeros((len(obs.controlled), 2))
+
+
+'''
+    + BLACKOUT
+    + '''
 
 class Deaf:
     """A receiver that keeps no packet."""
@@ -65,6 +71,7 @@ class Partial:
     def base_db(self, ch, robots, points_m, step):
         return 0.0
 '''
+)
 ENTRY_POINTS = """\
 [commnav_swarm.controllers]
 still = commnav_tinyplug:still
