@@ -23,6 +23,8 @@ from commnav_swarm.options import NodeOptions, SwarmOptions, UpOptions, flag_of
 from commnav_swarm.paths import input_file, output_dir, output_file
 from commnav_swarm.presets import DEFAULT_PRESET
 from commnav_swarm.scenario import MAX_ROBOTS, ScenarioError
+from commnav_swarm.summary import Summary
+from commnav_swarm.summary import to_json as summary_json
 
 app = typer.Typer(
     name="commnav",
@@ -162,7 +164,7 @@ def sim(
     with Activity(f"simulating {scenario}", enabled=not json_out):
         run = simulate(scenario, seed=seed, steps=steps, robots=robots, overrides=set_, mode=mode, record=record)
     if json_out:
-        typer.echo(json.dumps(run.summary))
+        typer.echo(summary_json(run.summary))
     else:
         print_summary(run.summary)
 
@@ -176,7 +178,7 @@ def up(opts: UpOptions, json_out: JsonOpt = False) -> None:
 
     try:
         run = run_swarm(opts, on_progress=_PROGRESS, on_notice=lambda text: typer.echo(text, err=True))
-        code = 3 if run.failures or run.summary["lost_robots"] else 0
+        code = 3 if run.failures or run.summary.lost_robots else 0
         failures, record = list(run.failures), run.source
     except (RunFailed, RunInterrupted) as exc:
         run, code, failures, record = exc.run, exc.exit_code, exc.failures, exc.record
@@ -187,14 +189,14 @@ def up(opts: UpOptions, json_out: JsonOpt = False) -> None:
     for failure in failures:  # one line each: a node's own error, not its log's tail
         typer.echo(f"commnav: {failure}", err=True)
     if run is not None:
-        done, planned = run.summary["steps"], run.summary.get("steps_planned", run.summary["steps"])
+        done, planned = run.summary.steps, run.summary.steps_planned
         if done < planned:
             typer.echo(
                 f"commnav: the run stopped early: {done} of {planned} steps completed (the summary covers those)",
                 err=True,
             )
         if json_out:
-            typer.echo(json.dumps({**run.summary, "mcap": str(run.source)}))
+            typer.echo(summary_json(run.summary, mcap=str(run.source)))
         else:
             print_summary(run.summary)
     typer.echo(f"MCAP: {record}  (node logs: {logs_folder(record)})", err=json_out)
@@ -627,7 +629,7 @@ def log_recover(
     typer.echo(f"recovered {result['messages']} messages on {result['channels']} channels into {dst}{left_out}")
 
 
-def print_summary(s: dict[str, Any]) -> None:
+def print_summary(s: Summary) -> None:
     """A readable summary of a run."""
     from rich.console import Console
     from rich.table import Table
@@ -635,20 +637,19 @@ def print_summary(s: dict[str, Any]) -> None:
     console = Console(soft_wrap=True)
     if not console.is_terminal:  # piped: no terminal width to fit, so never wrap a header or a line
         console = Console(soft_wrap=True, width=200)
-    planned = s.get("steps_planned", s["steps"])
-    steps = f"{s['steps']} steps" if s["steps"] == planned else f"{s['steps']} of {planned} steps completed"
-    console.print(f"[bold]{s['scenario']}[/bold] · {s['mode']} · seed {s['seed']} · {steps} · {s['robots']} robots")
-    whole, alive = s["connected_fraction"], s.get("connected_fraction_alive", s["connected_fraction"])
+    planned = s.steps_planned
+    steps = f"{s.steps} steps" if s.steps == planned else f"{s.steps} of {planned} steps completed"
+    console.print(f"[bold]{s.scenario}[/bold] · {s.mode} · seed {s.seed} · {steps} · {s.robots} robots")
+    whole, alive = s.connected_fraction, s.connected_fraction_alive
     percent = lambda x: "—" if x is None else f"{100 * x:.1f} %"  # noqa: E731
     columns = ["robot", "connected", "|‖q−x‖ − r_s| (m)", "final position (m)", "uplink margin median / p5 (dB)"]
-    margin = s.get("uplink_margin_db") or {}
-    none = [None] * s["robots"]
+    margin = s.uplink_margin_db
     db = lambda x: "—" if x is None else f"{x:.1f}"  # noqa: E731
     if whole != alive:  # a robot was lost: show its share of the steps it was alive for too
         columns.insert(2, "while alive")
     table = Table(*columns)
     for j, (frac, err, pos) in enumerate(
-        zip(whole, s["final"]["sweet_spot_error_m"], s["final"]["positions_m"], strict=True)
+        zip(whole, s.final.sweet_spot_error_m, s.final.positions_m, strict=True)
     ):
         shown = "lost" if err is None else f"{err:.3f}"
         where = "—" if pos[0] is None else f"({pos[0]:.2f}, {pos[1]:.2f})"
@@ -657,36 +658,36 @@ def print_summary(s: dict[str, Any]) -> None:
             percent(frac),
             shown,
             where,
-            f"{db(margin.get('median', none)[j])} / {db(margin.get('p5', none)[j])}",
+            f"{db(margin.median[j])} / {db(margin.p5[j])}",
         ]
         if whole != alive:
             cells.insert(2, percent(alive[j]))
         table.add_row(*cells)
     console.print(table)
-    missed = {j: n for j, n in enumerate(s.get("missed_uplinks") or []) if n}
+    missed = {j: n for j, n in enumerate(s.missed_uplinks) if n}
     if missed:  # real-time: a robot that did not send in time is neither delivered nor dropped
         named = ", ".join(f"robot {j}: {n} steps" for j, n in missed.items())
         console.print(f"missed uplinks (not sent in time) · {named}")
-    if s.get("rejected"):
+    if s.rejected:
         counts = "; ".join(
             f"{node}: " + ", ".join(f"{n} {reason}" for reason, n in reasons.items())
-            for node, reasons in s["rejected"].items()
+            for node, reasons in s.rejected.items()
         )
         console.print(f"rejected input · {counts}")
-    rmse, clearance = s["rmse_m"], s["min_clearance_m"]
+    rmse, clearance = s.rmse_m, s.min_clearance_m
     number = lambda x: "—" if x is None else f"{x:.3f}"  # noqa: E731
     console.print(
-        f"sweet spot r_s = {s['sweet_spot_radius_m']} m · target estimate RMSE (2nd half) = "
+        f"sweet spot r_s = {s.sweet_spot_radius_m} m · target estimate RMSE (2nd half) = "
         f"{number(rmse)} m · min clearance (bodies) = {number(clearance)} m · "
-        f"min safe-disc margin = {number(s.get('min_disc_margin_m'))} m"
+        f"min safe-disc margin = {number(s.min_disc_margin_m)} m"
     )
-    converged = s.get("convergence_step")
-    shield = sum(s.get("shield_activations", []))
+    converged = s.convergence_step
+    shield = sum(s.shield_activations)
     console.print(
         f"converged at step {converged}" if converged is not None else "not converged within the run",
         f"· shield activations {shield}",
     )
-    console.print(f"history sha256 {s['history_sha256']}")
+    console.print(f"history sha256 {s.history_sha256}")
 
 
 # The option parser's exceptions (Typer's click, vendored or not), reached through the one class Typer exports.

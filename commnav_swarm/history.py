@@ -11,7 +11,6 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
@@ -39,6 +38,7 @@ from commnav_swarm.messages import (
 from commnav_swarm.model.channel import BASE_NODE as BASE_CODE
 from commnav_swarm.packet import node_code
 from commnav_swarm.protocol.packets import KINDS, UPLINK_KINDS
+from commnav_swarm.summary import Final, Packets, SafeDisc, Summary, UplinkMargin
 
 
 @dataclass
@@ -302,8 +302,8 @@ def _link_arrays(decisions: list[LinkDecision]) -> dict[str, np.ndarray]:
     }
 
 
-def summary(h: History) -> dict[str, Any]:
-    """The run's JSON summary (the keys of ``commnav sim --json``); every figure is defined in
+def summary(h: History) -> Summary:
+    """The run's summary (the object of ``commnav sim --json``); every figure is defined in
     :mod:`commnav_swarm.metrics`."""
     s = h.env.scenario
     K = h.steps
@@ -321,44 +321,44 @@ def summary(h: History) -> dict[str, Any]:
     searching = (~h.controlled & h.alive).sum(axis=0) if s.mode == "centralized" else np.zeros(h.robots, int)
     lost = sorted({int(e.node) for e in h.events if e.event == ROBOT_LOST and e.sender == WORLD and e.node.isdigit()})
     map_rmse = [rmse for _, rmse in map_errors_db(h, every=False)]
-    return {
-        "scenario": s.name,
-        "mode": s.mode,
-        "seed": s.seed,
-        "steps": K,
-        "robots": h.robots,
-        "sweet_spot_radius_m": r_s,
-        "final": {
-            "sweet_spot_error_m": _floats(final_error),
-            "positions_m": [_floats(p) for p in final_q],
-            "target_m": _floats(final_x),
-            "estimate_m": _floats(h.estimate_m[K - 1]) if K else None,
-        },
-        "steps_planned": s.steps,
-        "connected_fraction": _floats(whole),
-        "connected_fraction_alive": _floats(alive_only),
-        "min_clearance_m": clearance,
-        "min_disc_margin_m": disc_margin,
-        "uplink_margin_db": metrics.uplink_margin_db(h.uplink_mean_snr_db(), s.channel.base_threshold_db),
-        "rmse_m": metrics.estimation_rmse_m(h.estimate_m, h.target_m),
-        "convergence_step": metrics.convergence_step(errors, r_s),
-        "time_avg_sweet_spot_error_m": metrics.time_averaged_error_m(errors),
-        "random_search_steps": [int(n) for n in searching],
-        "shield_activations": [int(n) for n in h.shielded.sum(axis=0)],
-        "safe_disc": {
-            "center_m": list(disc.center_m),
-            "radius_m": disc.radius_m,
-            "holds_sweet_spot_ring": h.env.holds_sweet_spot_ring,
-        },
-        "packets": {"sent": int(h.links["delivered"].size), "delivered": int(h.links["delivered"].sum())},
-        "map_rmse_db_start": map_rmse[0],
-        "map_rmse_db": map_rmse[-1],
-        "late_fraction": metrics.late_fraction(h.late_envelopes(), h.envelopes) if h.realtime else None,
-        "missed_uplinks": [int(n) for n in metrics.missed_uplinks(h.alive, h.uplink_sent())],
-        "lost_robots": lost,
-        "rejected": rejected_inputs(h.events, h.rejected_recorded),
-        "history_sha256": h.digest(),
-    }
+    return Summary(
+        scenario=s.name,
+        mode=s.mode,
+        seed=s.seed,
+        steps=K,
+        robots=h.robots,
+        sweet_spot_radius_m=r_s,
+        final=Final(
+            sweet_spot_error_m=_floats(final_error),
+            positions_m=[_floats(p) for p in final_q],
+            target_m=_floats(final_x),
+            estimate_m=_floats(h.estimate_m[K - 1]) if K else None,
+        ),
+        steps_planned=s.steps,
+        connected_fraction=_floats(whole),
+        connected_fraction_alive=_floats(alive_only),
+        min_clearance_m=clearance,
+        min_disc_margin_m=disc_margin,
+        uplink_margin_db=UplinkMargin(**metrics.uplink_margin_db(h.uplink_mean_snr_db(), s.channel.base_threshold_db)),
+        rmse_m=metrics.estimation_rmse_m(h.estimate_m, h.target_m),
+        convergence_step=metrics.convergence_step(errors, r_s),
+        time_avg_sweet_spot_error_m=metrics.time_averaged_error_m(errors),
+        random_search_steps=[int(n) for n in searching],
+        shield_activations=[int(n) for n in h.shielded.sum(axis=0)],
+        safe_disc=SafeDisc(
+            center_m=list(disc.center_m),
+            radius_m=disc.radius_m,
+            holds_sweet_spot_ring=h.env.holds_sweet_spot_ring,
+        ),
+        packets=Packets(sent=int(h.links["delivered"].size), delivered=int(h.links["delivered"].sum())),
+        map_rmse_db_start=map_rmse[0],
+        map_rmse_db=map_rmse[-1],
+        late_fraction=metrics.late_fraction(h.late_envelopes(), h.envelopes) if h.realtime else None,
+        missed_uplinks=[int(n) for n in metrics.missed_uplinks(h.alive, h.uplink_sent())],
+        lost_robots=lost,
+        rejected=rejected_inputs(h.events, h.rejected_recorded),
+        history_sha256=h.digest(),
+    )
 
 
 def believed_maps(h: History, every: bool = True) -> list[tuple[int, np.ndarray]]:

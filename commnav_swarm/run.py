@@ -3,7 +3,7 @@
 :func:`commnav_swarm.simulate`, :func:`commnav_swarm.swarm` and :func:`commnav_swarm.load` all return a
 :class:`Run`. Whichever way it was obtained, the summary is computed from the history by the same function
 (:func:`commnav_swarm.history.summary`), so a lockstep swarm, the in-process run with the same scenario and seed,
-and either one's recording read back agree on ``summary["history_sha256"]`` and on every array.
+and either one's recording read back agree on ``summary.history_sha256`` and on every array.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from commnav_swarm.errors import DataError, MissingExtra
 from commnav_swarm.history import BASE_CODE, KINDS, UPLINK_KINDS, History, summary
 from commnav_swarm.paths import output_dir, output_file, write_atomically
 from commnav_swarm.scenario import Scenario
+from commnav_swarm.summary import Summary
 
 if TYPE_CHECKING:
     import pandas
@@ -30,7 +31,8 @@ class Run:
     """A finished run (frozen; its arrays are read-only).
 
     * ``scenario`` — the validated :class:`~commnav_swarm.scenario.Scenario` that ran (every option applied);
-    * ``summary`` — exactly the object ``commnav sim --json`` prints (keys documented in the README);
+    * ``summary`` — a :class:`~commnav_swarm.summary.Summary`, the object ``commnav sim --json`` prints (fields
+      documented there and in the README);
     * ``history`` — a :class:`~commnav_swarm.history.History`, for K completed steps and N robots:
 
       - ``t_s`` (K,): run time of step k [s];
@@ -51,11 +53,11 @@ class Run:
     * ``source`` — the MCAP recording the run was read from or written to, if any;
     * ``failures`` — what a swarm run reported although it completed (a robot lost …); empty otherwise.
 
-    Two runs are the same run when their ``summary["history_sha256"]`` agree (the digest of :meth:`arrays`).
+    Two runs are the same run when their ``summary.history_sha256`` agree (the digest of :meth:`arrays`).
     """
 
     scenario: Scenario
-    summary: dict[str, Any]
+    summary: Summary
     history: History
     source: Path | None = None
     failures: tuple[str, ...] = ()
@@ -73,8 +75,8 @@ class Run:
         s = self.summary
         where = f", source={str(self.source)!r}" if self.source else ""
         return (
-            f"Run(scenario={s['scenario']!r}, mode={s['mode']!r}, seed={s['seed']}, steps={s['steps']}, "
-            f"robots={s['robots']}, history_sha256={s['history_sha256'][:12]!r}…{where})"
+            f"Run(scenario={s.scenario!r}, mode={s.mode!r}, seed={s.seed}, steps={s.steps}, "
+            f"robots={s.robots}, history_sha256={s.history_sha256[:12]!r}…{where})"
         )
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -141,8 +143,8 @@ class Run:
             return path
         from commnav_swarm import sim
 
-        again = summary(sim.run(self.scenario, self.history.env, record=path))["history_sha256"]
-        if again != self.summary["history_sha256"]:
+        again = summary(sim.run(self.scenario, self.history.env, record=path)).history_sha256
+        if again != self.summary.history_sha256:
             path.unlink(missing_ok=True)
             raise DataError(f"record {path}: the scenario no longer reproduces this run (digest {again[:12]}…)")
         return path

@@ -56,6 +56,7 @@ from commnav_swarm.paths import input_file, output_file, write_failed
 from commnav_swarm.protocol.names import DEFAULT_SWARM, fresh_swarm_name
 from commnav_swarm.runs import resolve
 from commnav_swarm.security import check_certs, identity, make_certs, write_profile
+from commnav_swarm.summary import Summary
 
 CORE_ROLES = (WORLD, CHANNEL, BASE, RECORDER)
 CONTROLLER_FAILED = ControllerError.exit_code
@@ -79,7 +80,7 @@ class Outcome:
     """What happened: the summary (if the run produced a readable recording), failures, where things are."""
 
     exit_code: int
-    summary: dict[str, Any] | None
+    summary: Summary | None  # the recording's path is ``record``
     record: Path
     failures: list[str]
     logs: Path
@@ -510,7 +511,6 @@ class Supervisor:
         try:
             history = read_history(self.record, self.env)
             result = summary(history)
-            result["mcap"] = str(self.record)
         except Exception as exc:
             if self.recording_failed:  # an unfinished file on a full disk: the one line above says what to do
                 return Outcome(1, None, self.record, self.failures, self.logs, None)
@@ -521,10 +521,10 @@ class Supervisor:
         lost = [f for f in self.failures if f != "interrupted"]
         if interrupted:
             code = 130 if "interrupted" in self.failures else 1
-        elif result is None or result["steps"] < self.scn.steps or self.any_controller_failed():
+        elif result is None or result.steps < self.scn.steps or self.any_controller_failed():
             code = 1  # a failing controller fails the run, even if the world finished it without that node
         else:
-            code = 3 if lost or result.get("lost_robots") else 0
+            code = 3 if lost or result.lost_robots else 0
         return Outcome(code, result, self.record, self.failures, self.logs, history)
 
 

@@ -20,6 +20,7 @@ from commnav_swarm.analysis.report import FIGURES
 from commnav_swarm.errors import DataError, MissingExtra, RunInterrupted, UsageError
 from commnav_swarm.recording.mcap_log import is_finished
 from commnav_swarm.scenario import ScenarioError
+from commnav_swarm.summary import from_builtins, to_builtins
 from tests.conftest import SUMMARY_KEYS
 from tests.integration.swarm import alive, commnav
 
@@ -27,7 +28,7 @@ STEPS = 40
 
 
 def assert_same_run(a: commnav_swarm.Run, b: commnav_swarm.Run) -> None:
-    assert a.summary["history_sha256"] == b.summary["history_sha256"]
+    assert a.summary.history_sha256 == b.summary.history_sha256
     arrays_a, arrays_b = a.arrays(), b.arrays()
     assert arrays_a.keys() == arrays_b.keys()
     for name, array in arrays_a.items():
@@ -54,17 +55,17 @@ def test_simulate_swarm_and_load_give_the_same_run(simulated, swarmed) -> None:
 
 def test_the_summary_is_what_the_cli_prints(simulated) -> None:
     cli = json.loads(commnav("sim", "--scenario", "fig3", "--steps", str(STEPS), "--json").stdout)
-    assert simulated.summary == cli
+    assert to_builtins(simulated.summary) == cli and from_builtins(cli) == simulated.summary
     assert cli.keys() >= SUMMARY_KEYS
 
 
 def test_a_run_is_frozen_and_documents_its_shapes(simulated) -> None:
-    h, n = simulated.history, simulated.summary["robots"]
+    h, n = simulated.history, simulated.summary.robots
     assert h.positions_m.shape == (STEPS + 1, n, 2)
     assert h.target_m.shape == h.estimate_m.shape == (STEPS, 2)
     assert h.connected.shape == h.controlled.shape == h.shielded.shape == (STEPS, n)
     assert {"snr_db", "delivered", "src", "dst", "step", "kind"} <= h.links.keys()
-    assert simulated.scenario.steps == STEPS and simulated.summary["scenario"] == simulated.scenario.name
+    assert simulated.scenario.steps == STEPS and simulated.summary.scenario == simulated.scenario.name
     with pytest.raises(dataclasses.FrozenInstanceError):
         simulated.summary = {}  # type: ignore[misc]
     with pytest.raises(ValueError, match="read-only"):
@@ -89,7 +90,7 @@ def test_overrides_take_python_values_as_set_does() -> None:
     as_items = commnav_swarm.simulate("fig4", steps=20, overrides=["channel.rician_k=2", "mode=decentralized"])
     assert as_dict.summary == as_items.summary and as_dict.scenario.mode == "decentralized"
     other = commnav_swarm.simulate("fig4", steps=20, overrides={"channel.rician_k": 16, "mode": "decentralized"})
-    assert other.summary["history_sha256"] != as_dict.summary["history_sha256"]
+    assert other.summary.history_sha256 != as_dict.summary.history_sha256
 
 
 def test_errors_are_the_clis_one_line_errors() -> None:
@@ -159,13 +160,13 @@ def test_load_refuses_what_is_not_a_recording(tmp_path: Path) -> None:
 
 def test_to_dataframe_has_one_row_per_step_and_robot(simulated) -> None:
     df = simulated.to_dataframe()
-    n = simulated.summary["robots"]
+    n = simulated.summary.robots
     assert len(df) == STEPS * n and list(df["robot"][:n]) == list(range(n))
     per_robot = df.groupby("robot")["uplink_delivered"].mean()
-    assert np.allclose(per_robot.to_numpy(), simulated.summary["connected_fraction"])
+    assert np.allclose(per_robot.to_numpy(), simulated.summary.connected_fraction)
     last = df[df["step"] == STEPS - 1]
-    assert np.allclose(last[["x_m", "y_m"]].to_numpy(), simulated.summary["final"]["positions_m"])
-    assert np.allclose(last["sweet_spot_error_m"], simulated.summary["final"]["sweet_spot_error_m"])
+    assert np.allclose(last[["x_m", "y_m"]].to_numpy(), simulated.summary.final.positions_m)
+    assert np.allclose(last["sweet_spot_error_m"], simulated.summary.final.sweet_spot_error_m)
     assert df["uplink_snr_db"].notna().all()  # centralized: every robot sends a measurement every step
 
 
@@ -267,7 +268,7 @@ def test_ctrl_c_stops_the_swarm_cleanly(tmp_path: Path) -> None:
         commnav_swarm.swarm("fig3", steps=2000, record=record, on_progress=interrupt_at_step_5)
     assert isinstance(caught.value, KeyboardInterrupt) and caught.type is commnav_swarm.RunInterrupted
     run = caught.value.run
-    assert run is not None and 0 < run.summary["steps"] < 2000  # the steps the recording holds complete
+    assert run is not None and 0 < run.summary.steps < 2000  # the steps the recording holds complete
     assert is_finished(record) and caught.value.record == record
     assert commnav_swarm.load(record).summary == run.summary
     assert node_children() == []  # every child was stopped

@@ -61,7 +61,7 @@ def test_the_noise_is_keyed_and_the_threshold_receiver_is_untouched() -> None:
     a = simulate("fig4", overrides=NOISE, steps=60, seed=3)
     b = simulate("fig4", overrides=NOISE, steps=60, seed=3)
     exact = simulate("fig4", steps=60, seed=3)
-    assert a.summary["history_sha256"] == b.summary["history_sha256"] != exact.summary["history_sha256"]
+    assert a.summary.history_sha256 == b.summary.history_sha256 != exact.summary.history_sha256
     assert np.array_equal(a.history.comm_noise_error_m, b.history.comm_noise_error_m)
     assert exact.history.comm_noise_snr_db.size == 0
 

@@ -13,6 +13,7 @@ from commnav_swarm import sim
 from commnav_swarm.control import ControllerError, Observation, builtins, harness, load_controller
 from commnav_swarm.errors import UsageError
 from commnav_swarm.history import summary
+from commnav_swarm.summary import to_json
 from tests.conftest import prepared
 from tests.integration.swarm import commnav, summary_of
 
@@ -25,14 +26,14 @@ EXAMPLE = ROOT / "examples" / "ring_keeper.toml"
 @pytest.mark.parametrize("mode", ["centralized", "decentralized"])
 def test_every_builtin_runs_and_keeps_the_robots_apart(name: str, mode: str) -> None:
     s = summary(sim.run(*prepared("fig4", f"controller={name}", f"mode={mode}", "steps=80")))
-    assert s["min_clearance_m"] > 0.0 and s["steps"] == 80
-    assert all(e is not None and np.isfinite(e) for e in s["final"]["sweet_spot_error_m"])
+    assert s.min_clearance_m > 0.0 and s.steps == 80
+    assert all(e is not None and np.isfinite(e) for e in s.final.sweet_spot_error_m)
 
 
 def test_paper_nf_is_the_default_and_moves_towards_the_ring() -> None:
     assert prepared("fig3")[0].controller == "paper-nf"
     s = summary(sim.run(*prepared("fig3", "steps=120")))
-    assert s["convergence_step"] is not None
+    assert s.convergence_step is not None
 
 
 def observation(controlled: tuple[int, ...]) -> Observation:
@@ -106,9 +107,9 @@ def test_a_broken_robot_controller_fails_the_swarm_cleanly(tmp_path: Path) -> No
 
 def test_a_controller_that_stands_still_is_deterministic() -> None:
     a = summary(sim.run(*prepared("fig3", f"controller={BAD}:Still", "steps=20")))
-    b = json.loads(json.dumps(summary(sim.run(*prepared("fig3", f"controller={BAD}:Still", "steps=20")))))
-    assert a["history_sha256"] == b["history_sha256"]
-    assert a["final"]["positions_m"] == [list(r.position_m) for r in prepared("fig3")[0].robots]
+    b = json.loads(to_json(summary(sim.run(*prepared("fig3", f"controller={BAD}:Still", "steps=20")))))
+    assert a.history_sha256 == b["history_sha256"]
+    assert a.final.positions_m == [list(r.position_m) for r in prepared("fig3")[0].robots]
 
 
 THIRD_STEP_FAILS = """\

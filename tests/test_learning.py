@@ -86,14 +86,14 @@ def test_learned_runs_are_deterministic_and_the_map_improves(tmp_path) -> None:
     s, env = learned("fig4", "steps=120", "channel.learning.update_every=30")
     first = sim.run(s, env)
     again = sim.run(s, Environment.build(s))
-    assert summary(first)["history_sha256"] == summary(again)["history_sha256"]
+    assert summary(first).history_sha256 == summary(again).history_sha256
     assert [m.version for m in first.maps] == [0, 1, 2, 3]
     assert [m.step for m in first.maps] == [0, 30, 60, 90]
     assert first.maps[-1].samples_seen > first.maps[0].samples_seen  # it learned from the uplinks
     kinds = first.links["kind"]
     assert (kinds == KINDS.index("map")).sum() == 3 * len(s.robots)  # every refit went to every robot
     out = summary(first)
-    assert out["map_rmse_db"] != out["map_rmse_db_start"]
+    assert out.map_rmse_db != out.map_rmse_db_start
 
 
 def test_no_robot_is_ever_outside_the_disc_it_plans_with() -> None:
@@ -105,7 +105,7 @@ def test_no_robot_is_ever_outside_the_disc_it_plans_with() -> None:
         disc = learned_belief(env, m).disc
         for j in range(h.robots):
             assert holds(disc, tuple(h.positions_m[m.step + 1, j]), env.robot_radii[j]), (m.version, j)
-    assert summary(h)["min_clearance_m"] > 0
+    assert summary(h).min_clearance_m > 0
 
 
 def test_a_disc_that_would_leave_a_robot_outside_is_not_adopted() -> None:

@@ -12,6 +12,7 @@ import pytest
 from commnav_swarm import metrics, scenario, sim
 from commnav_swarm.environment import Environment
 from commnav_swarm.history import HistoryBuilder, summary
+from commnav_swarm.summary import Packets, Summary
 from commnav_swarm.messages import LATE, TIMING, Inbox, LinkBatch, LinkDecision, NodeEvent, Outbox, RobotReport, Tick
 from commnav_swarm.model.channel import rician_gain
 from commnav_swarm.runs import prepare
@@ -46,7 +47,7 @@ def test_a_step_without_a_live_robot_is_not_converged() -> None:
     assert metrics.convergence_step(np.full((3, 2), np.nan), 10.0) is None
 
 
-def _swarm_lost_at_step(lost_at: int | None, steps: int = 3) -> dict:
+def _swarm_lost_at_step(lost_at: int | None, steps: int = 3) -> Summary:
     """A run of robot 0 standing on the sweet-spot ring (r_s = 10 m around the target at (2, 0)), fed to the
     recorder's HistoryBuilder; from step ``lost_at`` on the world's roster is empty: the swarm was lost."""
     env = Environment.build(scenario.load("fig3", [f"steps={steps}"]))
@@ -61,9 +62,9 @@ def _swarm_lost_at_step(lost_at: int | None, steps: int = 3) -> dict:
 
 
 def test_convergence_step_is_null_for_a_lost_swarm() -> None:
-    assert _swarm_lost_at_step(None)["convergence_step"] == 0  # on the ring from the first step to the end
+    assert _swarm_lost_at_step(None).convergence_step == 0  # on the ring from the first step to the end
     lost = _swarm_lost_at_step(2)
-    assert lost["steps"] == 3 and lost["convergence_step"] is None  # was 0: "converged at step 0"
+    assert lost.steps == 3 and lost.convergence_step is None  # was 0: "converged at step 0"
 
 
 def test_connected_fraction_counts_steps_after_a_loss_as_not_connected() -> None:
@@ -113,7 +114,7 @@ def test_uplink_margin_is_over_the_second_half_and_the_live_steps() -> None:
     assert metrics.uplink_margin_db(np.full((2, 1), np.nan), 10.0) == {"median": [None], "p5": [None]}
 
 
-def _realtime_history(late_events: list[NodeEvent], wall_time_s: float | None) -> dict:
+def _realtime_history(late_events: list[NodeEvent], wall_time_s: float | None) -> Summary:
     """A two-step run of one robot, fed to the recorder's HistoryBuilder: each step a tick, the robot's outbox, its
     inbox and its report (four envelopes per step counting the base's outbox), then ``late_events``."""
     env = Environment.build(scenario.load("fig3", ["steps=2"]))
@@ -162,13 +163,13 @@ def test_a_robot_that_sent_no_uplink_in_time_is_counted_and_named(capsys: pytest
                 "", RobotReport(step=k, sender=str(j), robot=j, position_m=p, controlled=True, neighbours=())
             )
     s = summary(builder.finish())
-    assert s["missed_uplinks"] == [0, 2, 0, 0]
-    assert s["packets"] == {"sent": 4, "delivered": 4}  # the missed ones are no packets at all
-    assert s["connected_fraction"][:2] == pytest.approx([1.0, 1 / 3])
+    assert s.missed_uplinks == [0, 2, 0, 0]
+    assert s.packets == Packets(sent=4, delivered=4)  # the missed ones are no packets at all
+    assert s.connected_fraction[:2] == pytest.approx([1.0, 1 / 3])
     print_summary(s)
     assert "missed uplinks (not sent in time) · robot 1: 2 steps" in capsys.readouterr().out
     lockstep = summary(sim.run(*prepare("fig3", ["steps=10"])))
-    assert lockstep["missed_uplinks"] == [0, 0, 0, 0]
+    assert lockstep.missed_uplinks == [0, 0, 0, 0]
 
 
 def test_late_fraction_counts_late_envelopes_of_a_realtime_run() -> None:
@@ -185,9 +186,9 @@ def test_late_fraction_counts_late_envelopes_of_a_realtime_run() -> None:
         ),
     )
     lockstep_text = NodeEvent(step=1, sender="channel", event=LATE, node="channel", detail="outbox dropped")
-    assert _realtime_history([late, timing, lockstep_text], 1.0e9)["late_fraction"] == pytest.approx(3 / 8)
-    assert _realtime_history([], 1.0e9)["late_fraction"] == 0.0
-    assert _realtime_history([late], None)["late_fraction"] is None  # lockstep: no deadlines, no late fraction
+    assert _realtime_history([late, timing, lockstep_text], 1.0e9).late_fraction == pytest.approx(3 / 8)
+    assert _realtime_history([], 1.0e9).late_fraction == 0.0
+    assert _realtime_history([late], None).late_fraction is None  # lockstep: no deadlines, no late fraction
 
 
 @pytest.mark.parametrize("k_factor", [0.0, 2.0, 8.0])

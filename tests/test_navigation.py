@@ -224,7 +224,7 @@ def test_the_shield_never_has_to_act_in_the_presets(preset: str) -> None:
     from tests.conftest import prepared
 
     s = summary(sim.run(*prepared(preset)))
-    assert s["shield_activations"] == [0] * s["robots"]
-    assert s["min_clearance_m"] > 0.1  # robots, obstacles and the workspace
-    assert s["min_disc_margin_m"] > 0.1  # and the safe disc's edge, which the shield also guards
-    assert s["convergence_step"] is not None and s["safe_disc"]["holds_sweet_spot_ring"]
+    assert s.shield_activations == [0] * s.robots
+    assert s.min_clearance_m > 0.1  # robots, obstacles and the workspace
+    assert s.min_disc_margin_m > 0.1  # and the safe disc's edge, which the shield also guards
+    assert s.convergence_step is not None and s.safe_disc.holds_sweet_spot_ring

@@ -104,6 +104,6 @@ def test_a_cut_off_stream_ends_on_its_last_complete_step(tmp_path: Path) -> None
         if not (topic == "/report/2" and msg.step == 19) and not isinstance(msg, NodeEvent):
             cut.observe(topic, msg)
     complete, partial = summary(full.finish()), summary(cut.finish())
-    assert complete["steps"] == 20 and partial["steps"] == 19 and partial["steps_planned"] == 20
-    assert all(p[0] is not None for p in partial["final"]["positions_m"])  # no robot shown as lost
-    assert all(e is not None for e in partial["final"]["sweet_spot_error_m"])
+    assert complete.steps == 20 and partial.steps == 19 and partial.steps_planned == 20
+    assert all(p[0] is not None for p in partial.final.positions_m)  # no robot shown as lost
+    assert all(e is not None for e in partial.final.sweet_spot_error_m)

@@ -7,34 +7,35 @@ import pytest
 
 from commnav_swarm import sim
 from commnav_swarm.history import BASE_CODE, summary
+from commnav_swarm.summary import Summary
 from commnav_swarm.presets import PAPER_PRESETS, SWARM_PRESETS
 from tests.conftest import prepared
 
 
-def run(source: str, *overrides: str) -> dict:
+def run(source: str, *overrides: str) -> Summary:
     scn, env = prepared(source, *overrides)
     return summary(sim.run(scn, env))
 
 
 def test_fig3_robots_converge_to_the_sweet_spot_without_collision() -> None:
     s = run("fig3")
-    r_s = s["sweet_spot_radius_m"]
-    assert max(s["final"]["sweet_spot_error_m"]) < 0.05 * r_s
-    assert s["min_clearance_m"] > 0
-    assert s["connected_fraction"] == [1.0] * 4  # perfect map, no multipath: never disconnected
-    assert s["rmse_m"] < 0.5
+    r_s = s.sweet_spot_radius_m
+    assert max(s.final.sweet_spot_error_m) < 0.05 * r_s
+    assert s.min_clearance_m > 0
+    assert s.connected_fraction == [1.0] * 4  # perfect map, no multipath: never disconnected
+    assert s.rmse_m < 0.5
 
 
 def test_fig7_decentralized_robots_converge_too() -> None:
     s = run("fig7")
-    assert max(s["final"]["sweet_spot_error_m"]) < 0.1 * s["sweet_spot_radius_m"]
-    assert s["min_clearance_m"] > 0
+    assert max(s.final.sweet_spot_error_m) < 0.1 * s.sweet_spot_radius_m
+    assert s.min_clearance_m > 0
 
 
 def test_same_seed_same_history_different_seed_different_history() -> None:
     a, b, c = run("fig8", "steps=80"), run("fig8", "steps=80"), run("fig8", "steps=80", "seed=2")
-    assert a["history_sha256"] == b["history_sha256"]
-    assert a["history_sha256"] != c["history_sha256"]
+    assert a.history_sha256 == b.history_sha256
+    assert a.history_sha256 != c.history_sha256
 
 
 def test_history_records_every_link_and_the_connected_sets() -> None:
@@ -66,7 +67,7 @@ def test_no_collision_and_no_nan_over_a_few_seeds(preset: str) -> None:
     """The fast representative of the 200-seed test below (with drops and random search)."""
     for seed in range(8):
         s = summary(sim.run(*prepared(preset, f"seed={seed}", "steps=60")))
-        assert s["min_clearance_m"] > 0 and all(p[0] is not None for p in s["final"]["positions_m"]), seed
+        assert s.min_clearance_m > 0 and all(p[0] is not None for p in s.final.positions_m), seed
 
 
 @pytest.mark.slow
@@ -76,7 +77,7 @@ def test_no_collision_and_no_nan_over_200_seeds(preset: str) -> None:
         scn, env = prepared(preset, f"seed={seed}", "steps=100")
         h = sim.run(scn, env)
         s = summary(h)
-        assert s["min_clearance_m"] > 0, f"{preset} seed {seed}"
+        assert s.min_clearance_m > 0, f"{preset} seed {seed}"
         assert np.isfinite(h.positions_m).all() and np.isfinite(h.estimate_m).all(), f"{preset} seed {seed}"
 
 
@@ -87,7 +88,7 @@ def test_noisy_map_connectivity_rises_with_k_factor() -> None:
     means = []
     for k in ks:
         fractions = [
-            np.mean(run("fig4", f"channel.rician_k={k}", f"seed={seed}", "steps=200")["connected_fraction"])
+            np.mean(run("fig4", f"channel.rician_k={k}", f"seed={seed}", "steps=200").connected_fraction)
             for seed in range(20)
         ]
         means.append(float(np.mean(fractions)))
@@ -100,8 +101,8 @@ def test_swarm_presets_converge(preset: str) -> None:
     """64 and 128 robots reach the sweet-spot ring and stay there, every robot connected, no collision."""
     scn, env = prepared(preset)
     s = summary(sim.run(scn, env))
-    assert s["convergence_step"] is not None and s["convergence_step"] < 0.8 * scn.steps
-    assert s["min_clearance_m"] > 0 and min(s["connected_fraction"]) == 1.0
+    assert s.convergence_step is not None and s.convergence_step < 0.8 * scn.steps
+    assert s.min_clearance_m > 0 and min(s.connected_fraction) == 1.0
 
 
 def _independent_mean_snr_db(s, shadowing_db: np.ndarray, axis_m: np.ndarray, points_m: np.ndarray) -> np.ndarray:
@@ -125,19 +126,19 @@ def _independent_mean_snr_db(s, shadowing_db: np.ndarray, axis_m: np.ndarray, po
 def test_uplink_margin_matches_an_independent_computation_from_the_map_and_the_positions() -> None:
     scn, env = prepared("fig4", "steps=60", "channel.shadowing_sigma_db=3.2")
     h = sim.run(scn, env)
-    margin = summary(h)["uplink_margin_db"]
+    margin = summary(h).uplink_margin_db
     K = h.steps
     threshold = scn.channel.base_threshold_db
     for j in range(h.robots):
         q = h.positions_m[K // 2 : K, j]  # where robot j sent its uplinks of the second half from
         mine = _independent_mean_snr_db(scn, env.channel.shadowing_db, env.channel.grid.axis_m, q) - threshold
-        assert margin["median"][j] == pytest.approx(np.median(mine), abs=1e-9)
-        assert margin["p5"][j] == pytest.approx(np.percentile(mine, 5), abs=1e-9)
+        assert margin.median[j] == pytest.approx(np.median(mine), abs=1e-9)
+        assert margin.p5[j] == pytest.approx(np.percentile(mine, 5), abs=1e-9)
         # and the channel's own record of the uplinks' mean SNR, decision by decision, agrees
         lk = h.links
         up = (lk["src"] == j) & (lk["dst"] == BASE_CODE) & (lk["step"] >= K // 2)
-        assert np.median(lk["mean_snr_db"][up]) - threshold == pytest.approx(margin["median"][j], abs=1e-9)
-    assert np.ptp(margin["median"]) > 0.0  # the robots really stand at different margins
+        assert np.median(lk["mean_snr_db"][up]) - threshold == pytest.approx(margin.median[j], abs=1e-9)
+    assert np.ptp(margin.median) > 0.0  # the robots really stand at different margins
 
 
 @pytest.mark.parametrize("preset", ["fig3", "fig4", "fig8"])
@@ -147,7 +148,7 @@ def test_nlos_k_equal_to_the_line_of_sight_k_reproduces_the_default_history(pres
     default = run(preset, "steps=80")
     k = prepared(preset)[0].channel.rician_k_base
     same_k = run(preset, "steps=80", f"channel.nlos_k={k}", f"channel.rician_k={k}")
-    assert same_k["history_sha256"] == default["history_sha256"]
+    assert same_k.history_sha256 == default.history_sha256
 
 
 # a (nearly transparent) obstacle between the base (−16, −12) and where robot 0 settles on the ring
@@ -157,7 +158,7 @@ SHADOWING_RING = ("steps=120", "obstacles[0].center_m=[-12.5,-6.5]", "obstacles[
 @pytest.mark.parametrize("preset", ["fig4", "fig8"])
 def test_nlos_k_changes_a_run_whose_links_cross_an_obstacle(preset: str) -> None:
     default = run(preset, *SHADOWING_RING)
-    assert run(preset, *SHADOWING_RING, "channel.nlos_k=0")["history_sha256"] != default["history_sha256"]
+    assert run(preset, *SHADOWING_RING, "channel.nlos_k=0").history_sha256 != default.history_sha256
 
 
 def test_nlos_k_changes_nothing_without_multipath() -> None:

@@ -15,6 +15,7 @@ from typing import Any
 
 from commnav_swarm.analysis.claims import FRACTION, NON_NEGATIVE, decimals, interval
 from commnav_swarm.errors import UsageError
+from commnav_swarm.summary import Summary
 
 
 @dataclass(frozen=True)
@@ -23,7 +24,7 @@ class Metric:
 
     column: str
     label: str
-    of_summary: Callable[[dict[str, Any]], float | None]
+    of_summary: Callable[[Summary], float | None]
     bounds: tuple[float, float] | None = None
 
 
@@ -36,21 +37,21 @@ METRICS = (
     Metric(
         "connected_fraction_mean",
         "connected fraction",
-        lambda s: _mean(s["connected_fraction"]),
+        lambda s: _mean(s.connected_fraction),
         FRACTION,
     ),
     Metric(
         "time_avg_sweet_spot_error_m",
         "time-avg. sweet-spot error [m]",
-        lambda s: s["time_avg_sweet_spot_error_m"],
+        lambda s: s.time_avg_sweet_spot_error_m,
         NON_NEGATIVE,
     ),
-    Metric("rmse_m", "tracking RMSE [m]", lambda s: s["rmse_m"], NON_NEGATIVE),
-    Metric("convergence_step", "convergence step", lambda s: s["convergence_step"], NON_NEGATIVE),
+    Metric("rmse_m", "tracking RMSE [m]", lambda s: s.rmse_m, NON_NEGATIVE),
+    Metric("convergence_step", "convergence step", lambda s: s.convergence_step, NON_NEGATIVE),
     Metric(
         "shield_activations_total",
         "shield activations",
-        lambda s: sum(s.get("shield_activations") or []),
+        lambda s: sum(s.shield_activations),
         NON_NEGATIVE,
     ),
 )
@@ -61,12 +62,12 @@ RUN_METRICS = (*(m.column for m in METRICS), "random_search_steps_total", "min_c
 """Columns of runs.csv after the run's identity: the table's metrics, then the rest of the run-level figures."""
 
 
-def run_metrics(summary: dict[str, Any]) -> dict[str, Any]:
+def run_metrics(summary: Summary) -> dict[str, Any]:
     """The run-level figures of one run (the metric columns of runs.csv)."""
-    out = {m.column: m.of_summary(summary) for m in METRICS}
-    out["random_search_steps_total"] = sum(summary.get("random_search_steps") or [])
-    out["min_clearance_m"] = summary.get("min_clearance_m")
-    out["min_disc_margin_m"] = summary.get("min_disc_margin_m")
+    out: dict[str, Any] = {m.column: m.of_summary(summary) for m in METRICS}
+    out["random_search_steps_total"] = sum(summary.random_search_steps)
+    out["min_clearance_m"] = summary.min_clearance_m
+    out["min_disc_margin_m"] = summary.min_disc_margin_m
     return out
 
 

@@ -39,6 +39,7 @@ from commnav_swarm import metrics
 from commnav_swarm.history import BASE_CODE, History, believed_maps, map_errors_db, summary
 from commnav_swarm.model.linalg2 import largest_eigenvalue
 from commnav_swarm.paths import write_atomically
+from commnav_swarm.summary import to_builtins
 
 
 def subplots(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float], constrained_layout: bool = False,
@@ -85,10 +86,8 @@ def dropped_by_link(h: History) -> dict[str, dict[str, int]]:
 
 
 def run_summary(h: History) -> dict[str, Any]:
-    """``commnav sim --json``'s summary plus dropped packets per robot and link."""
-    out = summary(h)
-    out["dropped_packets"] = dropped_by_link(h)
-    return out
+    """``commnav sim --json``'s summary (its mapping form) plus dropped packets per robot and link."""
+    return {**to_builtins(summary(h)), "dropped_packets": dropped_by_link(h)}
 
 
 def write_report(source: Path | History, out_dir: Path) -> dict[str, Any]:

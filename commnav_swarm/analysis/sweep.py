@@ -26,9 +26,12 @@ from itertools import product
 from pathlib import Path
 from typing import Any, Literal, get_args
 
+import msgspec
+
 from commnav_swarm.analysis.executors import Executor, LocalExecutor
 from commnav_swarm.errors import UsageError
 from commnav_swarm.paths import write_atomically
+from commnav_swarm.summary import Summary, from_builtins, to_builtins
 
 TransportName = Literal["inprocess", "zenoh"]
 """How a sweep runs each point: in its worker's process, or as a swarm of processes over Zenoh."""
@@ -142,7 +145,9 @@ class Outcome:
     computed: int
     reused: int
     failures: list[dict[str, Any]] = field(default_factory=list)
-    summaries: list[tuple[Point, dict[str, Any]]] = field(default_factory=list)  # every finished run, in point order
+    # every finished run's summary in point order, in its mapping form (``summary.to_builtins``: the JSON object of
+    # ``commnav sim --json``), which the paper's claims read
+    summaries: list[tuple[Point, dict[str, Any]]] = field(default_factory=list)
     runs: list[dict[str, Any]] = field(default_factory=list)  # the rows of runs.csv, in point order
 
 
@@ -191,7 +196,7 @@ def point_overrides(point: Point) -> list[str]:
     return overrides
 
 
-def run_point(point: Point) -> dict[str, Any]:
+def run_point(point: Point) -> Summary:
     """Run one point (in this process, or as a swarm of processes over Zenoh) and return its summary."""
     overrides = point_overrides(point)
     if point.transport == "zenoh":
@@ -216,43 +221,47 @@ def _safe_run(point: Point) -> dict[str, Any]:
         return {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
 
 
-def _identity(point: Point, summary: dict[str, Any]) -> dict[str, Any]:
+def _identity(point: Point, summary: Summary) -> dict[str, Any]:
     """The columns that say which run a row belongs to (scenario, mode, varied values, run, seed, steps, transport)."""
     values = dict(point.values)
-    base = {"scenario": summary["scenario"], "mode": summary["mode"]}
+    base: dict[str, Any] = {"scenario": summary.scenario, "mode": summary.mode}
     base.update({k: v for k, v in values.items() if k not in base})
-    base.update({"run": point.run, "seed": point.seed, "steps": summary["steps"], "transport": point.transport})
+    base.update({"run": point.run, "seed": point.seed, "steps": summary.steps, "transport": point.transport})
     return base
 
 
-def run_row(point: Point, summary: dict[str, Any]) -> dict[str, Any]:
+def run_row(point: Point, summary: Summary) -> dict[str, Any]:
     """The run's row of runs.csv: its identity and run-level figures."""
     from commnav_swarm.analysis.compare import run_metrics
 
     return {**_identity(point, summary), **run_metrics(summary)}
 
 
-def rows_of(point: Point, summary: dict[str, Any]) -> list[dict[str, Any]]:
-    """One tidy row per robot."""
+def rows_of(point: Point, summary: Summary) -> list[dict[str, Any]]:
+    """One tidy row per robot (the columns :data:`ROW_METRICS`)."""
     base = _identity(point, summary)
-    none = [None] * summary["robots"]  # a figure a summary of an earlier version did not have
-    out = []
-    for j in range(summary["robots"]):
-        out.append(
-            {
-                **base,
-                "robot": j,
-                "connected_fraction": summary["connected_fraction"][j],
-                "final_sweet_spot_error_m": summary["final"]["sweet_spot_error_m"][j],
-                "random_search_steps": summary.get("random_search_steps", [None] * summary["robots"])[j],
-                "shield_activations": summary.get("shield_activations", [None] * summary["robots"])[j],
-                **{
-                    f"uplink_margin_db_{stat}": (summary.get("uplink_margin_db") or {}).get(stat, none)[j]
-                    for stat in ("median", "p5")
-                },
-            }
-        )
-    return out
+    return [
+        {
+            **base,
+            "robot": j,
+            "connected_fraction": summary.connected_fraction[j],
+            "final_sweet_spot_error_m": summary.final.sweet_spot_error_m[j],
+            "random_search_steps": summary.random_search_steps[j],
+            "shield_activations": summary.shield_activations[j],
+            "uplink_margin_db_median": summary.uplink_margin_db.median[j],
+            "uplink_margin_db_p5": summary.uplink_margin_db.p5[j],
+        }
+        for j in range(summary.robots)
+    ]
+
+
+def _saved_run(path: Path) -> Summary | None:
+    """The summary a finished point saved, or None when it must be computed again: a file an earlier version
+    wrote whose summary lacks a field of :class:`~commnav_swarm.summary.Summary` (or holds one of another type)."""
+    try:
+        return from_builtins(json.loads(path.read_text())["summary"])
+    except (msgspec.ValidationError, KeyError, TypeError):
+        return None
 
 
 def run_sweep(
@@ -271,11 +280,12 @@ def run_sweep(
     done_dir = out_dir / "runs"
     done_dir.mkdir(exist_ok=True)
     todo_all = points(spec)
-    finished: dict[str, dict[str, Any]] = {}
+    finished: dict[str, Summary] = {}
     for p in todo_all:
         f = done_dir / f"{p.id}.json"
-        if f.is_file():
-            finished[p.id] = json.loads(f.read_text())
+        saved = _saved_run(f) if f.is_file() else None
+        if saved is not None:
+            finished[p.id] = saved
     todo = [p for p in todo_all if p.id not in finished]
     reused = len(todo_all) - len(todo)
     progress = on_progress or (lambda *_: None)
@@ -284,10 +294,10 @@ def run_sweep(
 
     def keep(p: Point, result: dict[str, Any]) -> None:
         if result["ok"]:
-            record = {"point": asdict(p), "summary": result["summary"]}
+            record = {"point": asdict(p), "summary": to_builtins(result["summary"])}
             # atomic: an interrupted or failed write (a full disk) leaves no half file
             write_atomically(done_dir / f"{p.id}.json", lambda f: f.write(json.dumps(record)))
-            finished[p.id] = record
+            finished[p.id] = result["summary"]
         else:
             failed[p.id] = {**dict(p.values), "run": p.run, "seed": p.seed, "error": result["error"]}
 
@@ -299,16 +309,17 @@ def run_sweep(
             completed += 1
             progress(completed, len(todo_all), p)
 
-    rows = [r for p in todo_all if p.id in finished for r in rows_of(p, finished[p.id]["summary"])]
+    done = [(p, finished[p.id]) for p in todo_all if p.id in finished]
+    rows = [r for p, s in done for r in rows_of(p, s)]
     failures = [failed[p.id] for p in todo if p.id in failed]  # in point order, as the rows, whatever finished first
-    done = [(p, finished[p.id]["summary"]) for p in todo_all if p.id in finished]
     run_rows = [run_row(p, s) for p, s in done]
     write_csv(out_dir / "results.csv", rows, spec.keys)
     write_csv(out_dir / "runs.csv", run_rows, spec.keys, run_columns(spec.keys))
     write_failures(out_dir / "failures.csv", failures)
     if rows and spec.vary:
         plot_sweep(run_rows, spec.vary, out_dir / "sweep.png", title=f"{spec.scenario}: {spec.runs} runs per value")
-    return Outcome(rows, len(todo) - len(failures), reused, failures, done, run_rows)
+    summaries = [(p, to_builtins(s)) for p, s in done]  # the mapping form the paper's claims read
+    return Outcome(rows, len(todo) - len(failures), reused, failures, summaries, run_rows)
 
 
 def _identity_columns(varied: list[str]) -> list[str]:

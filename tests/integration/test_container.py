@@ -140,10 +140,11 @@ def compose_run(engine: Engine, name: str, files: tuple[Path, ...], env: dict[st
 # Both sides of the comparison run the image's own code: the recording's summary and `commnav sim`.
 FACTS = """import json, sys
 from pathlib import Path
+import msgspec
 from commnav_swarm.history import summary
 from commnav_swarm.recording.mcap_log import read_history
 h = read_history(Path(sys.argv[1]))
-print(json.dumps({"summary": summary(h), "alive_steps": [int(n) for n in h.alive.sum(axis=0)]}))
+print(json.dumps({"summary": msgspec.to_builtins(summary(h)), "alive_steps": [int(n) for n in h.alive.sum(axis=0)]}))
 """
 
 

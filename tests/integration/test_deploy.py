@@ -77,7 +77,7 @@ def test_multi_host_namespaces_reproduce_the_single_host_run(tmp_path: Path) -> 
     multi_host = summary(read_history(mcap))
     scenario = next(src for src, target in svcs["world"].volumes if target.endswith("scenario.toml"))
     single_host = summary_of(commnav("sim", "--scenario", scenario, "--json"))
-    assert multi_host["history_sha256"] == single_host["history_sha256"]
+    assert multi_host.history_sha256 == single_host["history_sha256"]
     logs = " ".join((tmp_path / f"robot{i}.log").read_text() for i in range(1, robots + 1))
     claimed = sorted(int(j) for j in re.findall(r"alive as commnav/default/alive/(\d+)", logs))
     assert claimed == list(range(robots))  # the scaled robot service claimed every id once

@@ -85,5 +85,5 @@ def test_robots_on_three_hosts_reproduce_the_single_host_run(tmp_path: Path, sec
     single_host = summary_of(
         commnav("sim", "--scenario", "fig3", "--robots", str(ROBOTS), "--steps", str(STEPS), "--json")
     )
-    assert multi_host["history_sha256"] == single_host["history_sha256"]
-    assert multi_host["steps"] == STEPS and multi_host["lost_robots"] == []
+    assert multi_host.history_sha256 == single_host["history_sha256"]
+    assert multi_host.steps == STEPS and multi_host.lost_robots == []

@@ -47,4 +47,4 @@ def test_nodes_in_any_order_and_robots_claim_free_ids(tmp_path: Path) -> None:
     history = read_history(record)
     assert history.steps == 60 and history.alive.all()  # both robots took part in every step
     sim = summary_of(commnav("sim", "--scenario", str(scenario), "--json"))
-    assert summary(history)["history_sha256"] == sim["history_sha256"]
+    assert summary(history).history_sha256 == sim["history_sha256"]
