@@ -648,9 +648,7 @@ def print_summary(s: Summary) -> None:
     if whole != alive:  # a robot was lost: show its share of the steps it was alive for too
         columns.insert(2, "while alive")
     table = Table(*columns)
-    for j, (frac, err, pos) in enumerate(
-        zip(whole, s.final.sweet_spot_error_m, s.final.positions_m, strict=True)
-    ):
+    for j, (frac, err, pos) in enumerate(zip(whole, s.final.sweet_spot_error_m, s.final.positions_m, strict=True)):
         shown = "lost" if err is None else f"{err:.3f}"
         where = "—" if pos[0] is None else f"({pos[0]:.2f}, {pos[1]:.2f})"
         cells = [

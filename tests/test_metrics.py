@@ -12,10 +12,10 @@ import pytest
 from commnav_swarm import metrics, scenario, sim
 from commnav_swarm.environment import Environment
 from commnav_swarm.history import HistoryBuilder, summary
-from commnav_swarm.summary import Packets, Summary
 from commnav_swarm.messages import LATE, TIMING, Inbox, LinkBatch, LinkDecision, NodeEvent, Outbox, RobotReport, Tick
 from commnav_swarm.model.channel import rician_gain
 from commnav_swarm.runs import prepare
+from commnav_swarm.summary import Packets, Summary
 
 
 def world_tick(k: int, positions_m: tuple[tuple[float, float], ...], wall_time_s: float | None = None) -> Tick:

@@ -7,8 +7,8 @@ import pytest
 
 from commnav_swarm import sim
 from commnav_swarm.history import BASE_CODE, summary
-from commnav_swarm.summary import Summary
 from commnav_swarm.presets import PAPER_PRESETS, SWARM_PRESETS
+from commnav_swarm.summary import Summary
 from tests.conftest import prepared
 
 
