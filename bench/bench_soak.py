@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the schema check
 
 from commnav_swarm import messages as m
 from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions
-from commnav_swarm.messages import ROBOT_LOST
+from commnav_swarm.events import EventKind
 from commnav_swarm.nodes.recorder_node import PROGRESS
 from commnav_swarm.nodes.world_node import ROBOT_REJOINED
 from commnav_swarm.supervisor import free_tcp_port
@@ -214,7 +214,7 @@ def realtime_kills(steps: int, kills: int, robots: int, every_s: float, tmp: Pat
             if up.poll() is not None:
                 break
             os.kill(victim, signal.SIGKILL)
-            if not watch.wait_for(ROBOT_LOST, victim_name, n, 30):
+            if not watch.wait_for(EventKind.ROBOT_LOST, victim_name, n, 30):
                 print(f"  kill {n + 1}: the world never recorded the loss")
                 break
             with open(tmp / f"restarted-{n}.log", "wb") as log:
@@ -230,7 +230,7 @@ def realtime_kills(steps: int, kills: int, robots: int, every_s: float, tmp: Pat
         watch.close()
     summary = json.loads(out) if out.strip() else None
     events = recorded_events(record)
-    lost = sum(1 for e in events if e.event == ROBOT_LOST and e.node == victim_name)
+    lost = sum(1 for e in events if e.event == EventKind.ROBOT_LOST and e.node == victim_name)
     back = sum(1 for e in events if e.event == ROBOT_REJOINED and e.node == victim_name)
     key = lambda e: (e.sender, e.event, e.node, e.step, e.detail)  # noqa: E731
     seen = {key(e) for e in watch.events}

@@ -9,20 +9,14 @@ N_b[k], N_j[k]); node events such as rejected garbage are kept beside it but not
 from __future__ import annotations
 
 import hashlib
-import json
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from commnav_swarm import metrics
+from commnav_swarm import events, metrics
 from commnav_swarm.environment import Environment
 from commnav_swarm.keys import RECORDER, WORLD
 from commnav_swarm.messages import (
-    LATE,
-    ROBOT_LOST,
-    RUN_COMPLETE,
-    STOPPED,
-    TIMING,
     Estimate,
     Inbox,
     LinkBatch,
@@ -105,16 +99,16 @@ class History:
 
     def late_envelopes(self) -> int:
         """How many envelopes arrived after their step's deadline, from the nodes' ``late`` events and the world's
-        ``timing`` events (the lockstep clock has no deadlines: its ``late`` events are plain text and not counted)."""
+        ``timing`` events (the lockstep clock has no deadlines; a recording of an earlier version may hold ``late``
+        events of plain text, which are not counted)."""
         late = 0
         for e in self.events:
-            if e.event not in (LATE, TIMING) or e.sender != e.node:
+            if e.sender != e.node:
                 continue
-            try:
-                detail = json.loads(e.detail)
-                late += len(detail["lateness_s" if e.event == LATE else "late_reports_s"])
-            except (ValueError, TypeError, KeyError):
-                continue  # not a real-time lateness record
+            if (node_late := e.detail_as(events.Late)) is not None:
+                late += len(node_late.lateness_s)
+            elif (timing := e.detail_as(events.Timing)) is not None:
+                late += len(timing.late_reports_s)
         return late
 
     def uplink_mean_snr_db(self) -> np.ndarray:
@@ -201,7 +195,7 @@ class HistoryBuilder:
             K += 1
         if K == 0:
             return 0
-        ended = any(e.event == RUN_COMPLETE and e.sender == WORLD and e.step >= K for e in self.events)
+        ended = any(e.event == events.EventKind.RUN_COMPLETE and e.sender == WORLD and e.step >= K for e in self.events)
         last = self.ticks[K - 1]
         if ended or all((K - 1, j) in self.reports for j in last.robots):
             return K
@@ -319,7 +313,8 @@ def summary(h: History) -> Summary:
     )
     disc_margin = metrics.min_disc_margin_m(h.positions_m, h.env.robot_radii_m, disc.center_m, disc.radius_m)
     searching = (~h.controlled & h.alive).sum(axis=0) if s.mode == "centralized" else np.zeros(h.robots, int)
-    lost = sorted({int(e.node) for e in h.events if e.event == ROBOT_LOST and e.sender == WORLD and e.node.isdigit()})
+    lost_events = [e for e in h.events if e.event == events.EventKind.ROBOT_LOST and e.sender == WORLD]
+    lost = sorted({int(e.node) for e in lost_events if e.node.isdigit()})
     map_rmse = [rmse for _, rmse in map_errors_db(h, every=False)]
     return Summary(
         scenario=s.name,
@@ -383,19 +378,15 @@ def map_errors_db(h: History, every: bool = True) -> list[tuple[int, float]]:
     ]
 
 
-def rejected_inputs(events: list[NodeEvent], recorded: dict[str, int]) -> dict[str, dict[str, int]]:
+def rejected_inputs(node_events: list[NodeEvent], recorded: dict[str, int]) -> dict[str, dict[str, int]]:
     """Node → reason → count of the inputs each node rejected, from the nodes' ``stopped`` events, and under
     ``recorder`` what the recording filed under ``/_rejected``; empty for an in-process run."""
     out: dict[str, dict[str, int]] = {RECORDER: dict(sorted(recorded.items()))} if recorded else {}
-    for e in events:
-        if e.event != STOPPED or e.sender != e.node:
-            continue
-        try:
-            detail = json.loads(e.detail)
-            counts = detail.get("rejected", {})
-            clean = {str(reason): int(n) for reason, n in counts.items() if int(n) > 0}
-        except (ValueError, TypeError, AttributeError):
+    for e in node_events:
+        stopped = e.detail_as(events.Stopped) if e.sender == e.node else None
+        if stopped is None:
             continue  # a stopped event is checked at the edge; a malformed detail is not a count
+        clean = {reason: n for reason, n in stopped.rejected.items() if n > 0}
         if clean and e.node != RECORDER:
             out[e.node] = clean
     return dict(sorted(out.items()))

@@ -13,6 +13,8 @@ from typing import Annotated, Any, ClassVar, Literal, TypeVar
 
 import msgspec
 
+from commnav_swarm.events import Detail, EventKind, decode_detail, encode_detail
+
 Step = Annotated[int, msgspec.Meta(ge=0)]
 RobotId = Annotated[int, msgspec.Meta(ge=0)]
 Point = tuple[float, float]
@@ -198,12 +200,22 @@ class Inbox(Message, kw_only=True):
 
 
 class NodeEvent(Message, kw_only=True):
-    """Any node → all: lifecycle and fault events (joined, left, lost, rejected input), for the log."""
+    """Any node → all: lifecycle and fault events (lost, rejected input, stopped …), for the log. The kinds and
+    the struct of each kind's detail (a JSON string here) are the table of :mod:`commnav_swarm.events`."""
 
     description: ClassVar[str] = "node lifecycle or fault event"
-    event: NodeName
+    event: EventKind
     node: NodeName
     detail: str = ""
+
+    @classmethod
+    def of(cls, detail: Detail, *, sender: str, node: str, step: int = 0) -> NodeEvent:
+        """The event of ``sender`` about ``node`` at ``step`` saying ``detail`` (its kind from the detail's type)."""
+        return cls(step=step, sender=sender, event=detail.kind, node=node, detail=encode_detail(detail))
+
+    def detail_as(self, expected: type[D]) -> D | None:
+        """This event's detail as ``expected`` if the event is of that kind and its detail decodes so; else None."""
+        return decode_detail(self.event, self.detail, expected)
 
 
 class Relayed(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -226,22 +238,6 @@ class Relay(Message, kw_only=True):
     items: tuple[Relayed, ...] = ()
 
 
-RUN_COMPLETE = "run_complete"
-"""NodeEvent of the world, at step K: every step of the run closed."""
-ROBOT_LOST = "robot_lost"
-"""NodeEvent of the world: a robot left the roster (its process died or stalled)."""
-CONTROLLER_FAILED = "controller_failed"
-"""NodeEvent of a robot or the base whose controller failed (and which then exits); its detail is the one-line
-error, naming the controller's file and line. ``commnav up`` stops the run on it."""
-STOPPED = "stopped"
-"""A node's last NodeEvent; its detail is a JSON object with the node's published count and rejected inputs."""
-LATE = "late"
-"""NodeEvent under the real-time clock: envelopes that reached this node after their step's deadline; its detail is
-a JSON object ``{"step": k, "lateness_s": [...]}``, one lateness per late envelope."""
-TIMING = "timing"
-"""NodeEvent of the world under the real-time clock, once per step: ``{"step", "reports_on_time",
-"reports_missing", "late_reports_s": [...], "tick_lag_s"}``."""
-
 MESSAGE_TYPES: tuple[type[Message], ...] = (
     Tick,
     Measurement,
@@ -263,6 +259,7 @@ JSON_SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
 """The dialect of every JSON Schema the project writes (msgspec emits 2020-12: ``prefixItems`` for tuples)."""
 
 M = TypeVar("M", bound=Message)
+D = TypeVar("D", bound=Detail)
 _encoder = msgspec.json.Encoder()
 _decoders: dict[type, msgspec.json.Decoder[Any]] = {t: msgspec.json.Decoder(t) for t in MESSAGE_TYPES}
 

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import contextlib
 import itertools
-import json
 import os
 import queue
 import re
@@ -38,6 +37,7 @@ from typing import Any
 
 import zenoh
 
+from commnav_swarm import events
 from commnav_swarm import scenario as scenario_mod
 from commnav_swarm.bus.endpoints import check_listen, check_reachable
 from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions, check_config_file, node_environment, one_line
@@ -48,9 +48,8 @@ from commnav_swarm.health import Heartbeat
 from commnav_swarm.history import History, summary
 from commnav_swarm.keys import BASE, CHANNEL, RECORDER, WORLD, Keys, robot_node
 from commnav_swarm.live_view import LiveView, LiveViewUnavailable, require_sdk
-from commnav_swarm.messages import CONTROLLER_FAILED as CONTROLLER_FAILED_EVENT
-from commnav_swarm.messages import ROBOT_LOST, NodeEvent, RejectedMessage, decode
-from commnav_swarm.nodes.recorder_node import PROGRESS, WRITE_FAILED_EXIT, write_failure
+from commnav_swarm.messages import NodeEvent, RejectedMessage, decode
+from commnav_swarm.nodes.recorder_node import WRITE_FAILED_EXIT, write_failure
 from commnav_swarm.options import NodeOptions, UpOptions, node_argv
 from commnav_swarm.paths import input_file, output_file, write_failed
 from commnav_swarm.protocol.names import DEFAULT_SWARM, fresh_swarm_name
@@ -468,8 +467,9 @@ class Supervisor:
                 event = self.events.get(timeout=0.1)
             except queue.Empty:
                 continue
-            if event.event == CONTROLLER_FAILED_EVENT and event.sender == event.node:
-                self.announced[event.sender] = event.detail  # its line is written once it has exited
+            failed = event.detail_as(events.ControllerFailed) if event.sender == event.node else None
+            if failed is not None:
+                self.announced[event.sender] = failed.error  # its line is written once it has exited
                 return False  # a failing controller stops the run at once, not after the world went on without it
             if progress.observe(event):
                 self.on_progress(progress.figures())
@@ -542,17 +542,16 @@ class Progress:
         self.lost: list[str] = []
 
     def observe(self, event: NodeEvent) -> bool:
-        if event.event == PROGRESS and event.sender == RECORDER:
-            try:
-                figures = json.loads(event.detail)
-                self.step = int(figures["step"]) + 1
-                self.sweet_error_m = float(figures.get("mean_sweet_spot_error_m", float("nan")))
-                if "connected_fraction_so_far" in figures:
-                    self.connected_pct = 100.0 * float(figures["connected_fraction_so_far"])
-            except (ValueError, KeyError, TypeError):
+        if event.event == events.EventKind.PROGRESS and event.sender == RECORDER:
+            figures = event.detail_as(events.Progress)
+            if figures is None:
                 return False
+            self.step = figures.step + 1
+            self.sweet_error_m = figures.mean_sweet_spot_error_m
+            if figures.uplinks_connected_share_so_far is not None:
+                self.connected_pct = 100.0 * figures.uplinks_connected_share_so_far
             return True
-        if event.event == ROBOT_LOST and event.sender == WORLD:
+        if event.event == events.EventKind.ROBOT_LOST and event.sender == WORLD:
             self.lost.append(event.node)
             return True
         return False

@@ -11,8 +11,9 @@ import pytest
 
 from commnav_swarm import metrics, scenario, sim
 from commnav_swarm.environment import Environment
+from commnav_swarm.events import EventKind
 from commnav_swarm.history import HistoryBuilder, summary
-from commnav_swarm.messages import LATE, TIMING, Inbox, LinkBatch, LinkDecision, NodeEvent, Outbox, RobotReport, Tick
+from commnav_swarm.messages import Inbox, LinkBatch, LinkDecision, NodeEvent, Outbox, RobotReport, Tick
 from commnav_swarm.model.channel import rician_gain
 from commnav_swarm.runs import prepare
 from commnav_swarm.summary import Packets, Summary
@@ -174,18 +175,18 @@ def test_a_robot_that_sent_no_uplink_in_time_is_counted_and_named(capsys: pytest
 
 def test_late_fraction_counts_late_envelopes_of_a_realtime_run() -> None:
     late = NodeEvent(
-        step=1, sender="0", event=LATE, node="0", detail=json.dumps({"step": 1, "lateness_s": [0.01, 0.02]})
+        step=1, sender="0", event=EventKind.LATE, node="0", detail=json.dumps({"step": 1, "lateness_s": [0.01, 0.02]})
     )
     timing = NodeEvent(
         step=1,
         sender="world",
-        event=TIMING,
+        event=EventKind.TIMING,
         node="world",
         detail=json.dumps(
             {"step": 1, "reports_on_time": 0, "reports_missing": 1, "late_reports_s": [0.3], "tick_lag_s": 0.0}
         ),
     )
-    lockstep_text = NodeEvent(step=1, sender="channel", event=LATE, node="channel", detail="outbox dropped")
+    lockstep_text = NodeEvent(step=1, sender="channel", event=EventKind.LATE, node="channel", detail="outbox dropped")
     assert _realtime_history([late, timing, lockstep_text], 1.0e9).late_fraction == pytest.approx(3 / 8)
     assert _realtime_history([], 1.0e9).late_fraction == 0.0
     assert _realtime_history([late], None).late_fraction is None  # lockstep: no deadlines, no late fraction

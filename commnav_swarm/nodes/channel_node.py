@@ -15,8 +15,9 @@ from __future__ import annotations
 
 import time
 
+from commnav_swarm import events
 from commnav_swarm.keys import BASE, CHANNEL, robot_node
-from commnav_swarm.messages import LATE, Outbox, Tick
+from commnav_swarm.messages import Outbox, Tick
 from commnav_swarm.nodes.common import SETTLE_S, NodeLoop, NodeOptions, main_of
 from commnav_swarm.nodes.runtime import Inbound, Liveness
 from commnav_swarm.roles import channel
@@ -44,12 +45,7 @@ class ChannelNode(NodeLoop):
         elif self.opts.realtime:
             self.route_realtime(msg, item.received_s)
         elif (msg.step, "route_down" if msg.sender == BASE else "route_up") in self.routed:
-            self.rt.event(
-                LATE,
-                CHANNEL,
-                f"outbox of {msg.sender} for step {msg.step} arrived after its phase was routed; dropped",
-                step=msg.step,
-            )
+            self.rt.event(events.OutboxAfterRouting(sender=msg.sender, step=msg.step), step=msg.step)
         elif self.step_ok(item.key, msg.step):
             if (msg.step, msg.sender) in self.outboxes:
                 self.rt.reject("duplicate", item.key, f"second outbox from {msg.sender} in step {msg.step}")
@@ -63,12 +59,7 @@ class ChannelNode(NodeLoop):
             self.rt.publish(keys.rx(dst), inbox)
         self.rt.publish(keys.links, routed.decisions)
         if routed.unroutable:
-            self.rt.event(
-                "unroutable",
-                CHANNEL,
-                f"{routed.unroutable} packet(s) to or from a node not in the roster",
-                step=routed.decisions.step,
-            )
+            self.rt.event(events.Unroutable(packets=routed.unroutable), step=routed.decisions.step)
 
     def collect(self, k: int, phase: str, senders: set[str]) -> list[Outbox]:
         """Wait (bounded) for the outboxes of every sender not known to be gone, then take exactly those senders'

@@ -3,13 +3,13 @@ messages, ticks and deadlines."""
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
 
+from commnav_swarm import events
 from commnav_swarm.control.registry import ControllerError
 from commnav_swarm.keys import WORLD
-from commnav_swarm.messages import CONTROLLER_FAILED, LATE, RUN_COMPLETE, Inbox, Tick
+from commnav_swarm.messages import Inbox, Tick
 from commnav_swarm.nodes.inbox import InboxBuffer
 from commnav_swarm.nodes.runtime import Inbound, Liveness, NodeRuntime, Stopped
 from commnav_swarm.options import NodeOptions  # the options record lives with every other run option
@@ -73,7 +73,7 @@ class NodeLoop:
                 if msg.wall_time_s is not None and msg.period_s is not None:
                     self.periods[msg.step] = (msg.wall_time_s, msg.period_s)
         elif key == self.rt.keys.event(WORLD):
-            self.finished |= msg.event == RUN_COMPLETE
+            self.finished |= msg.event == events.EventKind.RUN_COMPLETE
         else:
             self.on_message(item)
 
@@ -119,9 +119,7 @@ class NodeLoop:
             later = [k for k in self.ticks if k > self.step]
             if later:
                 skipped = min(later) - self.step
-                self.rt.event(
-                    "skipped", self.rt.name, f"{skipped} step(s) missed; resuming at {min(later)}", step=self.step
-                )
+                self.rt.event(events.Skipped(missed_steps=skipped, resume_step=min(later)), step=self.step)
                 self.step = min(later)
                 break
             self.pump_until(
@@ -134,9 +132,7 @@ class NodeLoop:
     def wait_phase(self, done: Callable[[], bool], what: str) -> None:
         """Lockstep: wait (bounded) for ``done``; on timeout record it and carry on without."""
         if not self.pump_until(done, time.monotonic() + self.wait_s):
-            self.rt.event(
-                "phase_timeout", self.rt.name, f"{what} at step {self.step} without waiting longer", step=self.step
-            )
+            self.rt.event(events.PhaseTimeout(waiting_for=what), step=self.step)
 
     def wait_until_share(self, step: int, share: float) -> None:
         """Real time: handle inputs until ``share`` of step ``step``'s period has passed on the wall clock."""
@@ -157,12 +153,7 @@ class NodeLoop:
     def flush_late(self, step: int) -> None:
         """Publish this step's lateness measurements (if any) as a ``late`` event; forget old deadlines."""
         if self.late:
-            self.rt.event(
-                LATE,
-                self.rt.name,
-                json.dumps({"step": step, "lateness_s": [round(x, 6) for x in self.late]}),
-                step=step,
-            )
+            self.rt.event(events.Late(step=step, lateness_s=[round(x, 6) for x in self.late]), step=step)
             self.late = []
         for old in [k for k in self.periods if k < step - TICK_WINDOW]:
             del self.periods[old]
@@ -178,7 +169,7 @@ class NodeLoop:
             return 130
         except ControllerError as exc:  # said on the bus before the session closes: the run stops at once
             if self.rt.bus is not None:
-                self.rt.event(CONTROLLER_FAILED, self.rt.name, str(exc), step=self.step)
+                self.rt.event(events.ControllerFailed(error=str(exc)), step=self.step)
             raise
         finally:
             self.rt.close()

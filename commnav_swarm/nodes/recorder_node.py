@@ -20,7 +20,6 @@ import contextlib
 import errno
 import heapq
 import itertools
-import json
 import os
 import shutil
 import time
@@ -29,9 +28,10 @@ from pathlib import Path
 
 import msgspec
 
+from commnav_swarm import events
 from commnav_swarm.errors import WriteFailed
 from commnav_swarm.keys import RECORDER, WORLD
-from commnav_swarm.messages import RUN_COMPLETE, STOPPED, NodeEvent, RejectedMessage, Relay, decode
+from commnav_swarm.messages import NodeEvent, RejectedMessage, Relay, decode
 from commnav_swarm.nodes.common import TICK, NodeOptions
 from commnav_swarm.nodes.runtime import Inbound, Liveness, NodeRuntime, RawSample, Stopped
 from commnav_swarm.paths import mount_of, write_failed
@@ -50,9 +50,6 @@ as :func:`commnav_swarm.recording.mcap_log.recover` can rescue it; ``commnav up`
 (:func:`write_failure`)."""
 FULL_BELOW_BYTES = 1 << 20
 """Free space under which a recorder's failed write is put down to a full disk."""
-PROGRESS = "progress"
-"""The event the recorder publishes about the run's progress (the supervisor's display samples it instead of
-receiving every tick and estimate)."""
 PROGRESS_EVERY_S = 0.25
 
 
@@ -127,13 +124,12 @@ class RecorderNode:
             event = decode(payload, NodeEvent)
         except RejectedMessage:
             return
-        if event.event == RUN_COMPLETE and event.sender == WORLD:
+        if event.event == events.EventKind.RUN_COMPLETE and event.sender == WORLD:
             self.complete_at = time.monotonic()
-        elif event.event == STOPPED:
-            try:
-                self.published[event.sender] = int(json.loads(event.detail)["published"])
-            except (ValueError, KeyError, TypeError):
-                self.published[event.sender] = 0  # a stop report without a count: nothing more to wait for
+        elif event.event == events.EventKind.STOPPED:
+            stopped = event.detail_as(events.Stopped)
+            # a stop report without a count: nothing more to wait for
+            self.published[event.sender] = stopped.published if stopped is not None else 0
 
     def missing(self, log: McapLog) -> dict[str, int]:
         """Node → how many of the messages it reported publishing have not arrived (nodes that stopped)."""
@@ -192,7 +188,7 @@ class RecorderNode:
         if figures is None or figures["step"] == self.progress_step or now - self.progress_at < PROGRESS_EVERY_S:
             return
         self.progress_at, self.progress_step = now, figures["step"]
-        self.rt.event(PROGRESS, RECORDER, json.dumps(figures, sort_keys=True), step=int(figures["step"]))
+        self.rt.event(msgspec.convert(figures, events.Progress), step=int(figures["step"]))
 
     def run(self) -> int:
         rt = self.rt

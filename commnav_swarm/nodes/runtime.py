@@ -18,7 +18,6 @@ from __future__ import annotations
 import base64
 import contextlib
 import ctypes
-import json
 import logging
 import os
 import queue
@@ -29,14 +28,16 @@ import time
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import msgspec
 import zenoh
 
+from commnav_swarm import events
 from commnav_swarm.bus.zenoh_bus import Inlet, Waker, ZenohBus, ZenohOptions, check_config_file
 from commnav_swarm.health import Heartbeat
 from commnav_swarm.keys import Keys
-from commnav_swarm.messages import STOPPED, Message, NodeEvent, RejectedMessage, Relay, Relayed, encode
+from commnav_swarm.messages import Message, NodeEvent, RejectedMessage, Relay, Relayed, encode
 from commnav_swarm.protocol import keyspace
 from commnav_swarm.protocol.names import role_of
 
@@ -217,20 +218,20 @@ class NodeRuntime:
         self.bus.declare_token(self.keys.alive(self.name))
         self.log.info("alive as %s", self.keys.alive(self.name))
 
-    def close(self, detail: dict[str, object] | None = None) -> None:
+    def close(self, detail: dict[str, Any] | None = None) -> None:
         """Publish a final ``stopped`` event (published count and rejects) and close the session."""
         if self.bus is None:
             return
         self.flush_relay(self.last_step)
-        report = {
-            "published": self.bus.published - self.relays_sent + 1,  # relays are envelopes, not messages
-            "received": self.received,
-            "relays": self.relays_sent,
-            "rejected": dict(self.rejects),
+        report = events.Stopped(
+            published=self.bus.published - self.relays_sent + 1,  # relays are envelopes, not messages
+            received=self.received,
+            relays=self.relays_sent,
+            rejected=dict(self.rejects),
             **(detail or {}),
-        }
+        )
         try:
-            self.event(STOPPED, self.name, json.dumps(report, sort_keys=True))
+            self.event(report)
         finally:
             if self.waker is not None:
                 self.waker.close()
@@ -392,7 +393,7 @@ class NodeRuntime:
                 "rejected input (%s) on %s: %s; further %s rejects are only counted", reason, key, detail[:200], reason
             )
             if self.bus is not None:
-                self.event("rejected", self.name, json.dumps({"reason": reason, "key": key, "detail": detail[:200]}))
+                self.event(events.Rejected(reason=reason, key=key, detail=detail[:200]))
 
     # --- outputs -----------------------------------------------------------------------------------------------
 
@@ -422,8 +423,8 @@ class NodeRuntime:
         self.relays_sent += 1
         self.publish(self.keys.prefix + f"/log/{self.name}", Relay(step=step, sender=self.name, items=items))
 
-    def event(self, event: str, node: str, detail: str = "", step: int = 0) -> None:
-        """Publish a NodeEvent on ``event/<this node>``."""
+    def event(self, detail: events.Detail, node: str | None = None, step: int = 0) -> None:
+        """Publish a NodeEvent saying ``detail`` about ``node`` (default: this node) on ``event/<this node>``."""
         self.publish(
-            self.keys.event(self.name), NodeEvent(step=step, sender=self.name, event=event, node=node, detail=detail)
+            self.keys.event(self.name), NodeEvent.of(detail, sender=self.name, node=node or self.name, step=step)
         )

@@ -20,14 +20,12 @@ import time
 
 import msgspec
 
+from commnav_swarm import events
 from commnav_swarm.keys import BASE, CHANNEL, WORLD, node_robot, robot_node
-from commnav_swarm.messages import ROBOT_LOST, TIMING, RobotReport
+from commnav_swarm.messages import RobotReport
 from commnav_swarm.nodes.common import SETTLE_S, NodeLoop, NodeOptions, main_of
 from commnav_swarm.nodes.runtime import Inbound, Liveness
 from commnav_swarm.roles import world
-
-ROBOT_REJOINED = "robot_rejoined"
-"""NodeEvent of the world: a lost robot is alive again (restarted) and back in the roster from this step."""
 
 
 class WorldNode(NodeLoop):
@@ -109,7 +107,7 @@ class WorldNode(NodeLoop):
         self.state = world.without(self.state, robot)
         self.reports.pop(robot, None)
         self.rt.log.warning("robot %d lost at step %d: %s", robot, self.step, why)
-        self.rt.event(ROBOT_LOST, robot_node(robot), why, step=self.step)
+        self.rt.event(events.RobotLost(reason=why), robot_node(robot), step=self.step)
 
     # --- the run -----------------------------------------------------------------------------------------------
 
@@ -133,7 +131,7 @@ class WorldNode(NodeLoop):
         if not present:
             raise RuntimeError("no robot joined the swarm")
         for j in sorted(set(range(len(self.scn.robots))) - set(present)):
-            self.rt.event("robot_missing", robot_node(j), "never joined", step=0)
+            self.rt.event(events.RobotMissing(), robot_node(j), step=0)
         return present
 
     def readmit(self) -> None:
@@ -144,7 +142,11 @@ class WorldNode(NodeLoop):
             positions = {**self.state.positions_m, robot: position}
             self.state = world.WorldState(self.state.step, self.state.target_m, dict(sorted(positions.items())))
             self.rt.log.info("robot %d rejoins at step %d", robot, self.step)
-            self.rt.event(ROBOT_REJOINED, robot_node(robot), f"back at {position}", step=self.step)
+            self.rt.event(
+                events.RobotRejoined(position_m=(float(position[0]), float(position[1]))),
+                robot_node(robot),
+                step=self.step,
+            )
         self.rejoining.clear()
 
     def tick_deadline(self, step: int) -> float:
@@ -197,16 +199,12 @@ class WorldNode(NodeLoop):
             self.pump_until(lambda: False, time.monotonic() + max(0.0, deadline_wall - time.time()))
             on_time = set(self.reports)
             self.rt.event(
-                TIMING,
-                WORLD,
-                json.dumps(
-                    {
-                        "step": k,
-                        "reports_on_time": len(on_time),
-                        "reports_missing": len(roster() - on_time),
-                        "late_reports_s": [round(x, 6) for x in self.late],
-                        "tick_lag_s": round(time.time() - deadline_wall, 6),
-                    }
+                events.Timing(
+                    step=k,
+                    reports_on_time=len(on_time),
+                    reports_missing=len(roster() - on_time),
+                    late_reports_s=[round(x, 6) for x in self.late],
+                    tick_lag_s=round(time.time() - deadline_wall, 6),
                 ),
                 step=k,
             )

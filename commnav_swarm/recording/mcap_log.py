@@ -6,7 +6,7 @@ Layout of a file:
   …), message encoding ``json`` with the bytes exactly as published, schema encoding ``jsonschema`` with the
   message type's schema (``commnav.Tick``, ...);
 * ``/scene``: ``foxglove.SceneUpdate`` (JSON) per step, built from the step's messages;
-* ``/metrics``: per-step figures for plots (estimation error and 2σ, connected fraction, sweet-spot error);
+* ``/metrics``: per-step figures for plots (estimation error and 2σ, share of robots connected, sweet-spot error);
 * ``/_rejected``: what arrived on the swarm's keys but did not decode as that key's type — recorded for the audit
   trail, never on the channel it claimed;
 * metadata ``commnav``: scenario (JSON) and its ``name``, seed, software version, swarm, clock.

@@ -11,7 +11,9 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from commnav_swarm import metrics
+import msgspec
+
+from commnav_swarm import events, metrics
 from commnav_swarm.environment import Environment
 from commnav_swarm.messages import Estimate, LinkBatch, LinkDecision, Message, RobotReport, Tick
 from commnav_swarm.model.linalg2 import largest_eigenvalue
@@ -20,17 +22,9 @@ from commnav_swarm.recording import foxglove_scene
 SCENE_TOPIC = "/scene"
 METRICS_TOPIC = "/metrics"
 METRICS_SCHEMA_NAME = "commnav.Metrics"
-METRICS_FIELDS = (
-    "step",
-    "t_s",
-    "robots_alive",
-    "mean_sweet_spot_error_m",
-    "max_sweet_spot_error_m",
-    "estimation_error_m",
-    "estimation_2sigma_m",
-    "connected_fraction",
-    "connected_fraction_so_far",
-)
+METRICS_FIELDS = tuple(f.name for f in msgspec.structs.fields(events.Progress))
+"""The figures of a ``/metrics`` record, which the recorder's ``progress`` event repeats (defined, with units, by
+:class:`commnav_swarm.events.Progress`)."""
 METRICS_SCHEMA: dict[str, Any] = {
     "title": METRICS_SCHEMA_NAME,
     "description": "per-step figures derived from the recorded messages, for plotting",
@@ -118,8 +112,8 @@ class StepAssembler:
                 {
                     "estimation_error_m": math.hypot(est.estimate_m[0] - tx, est.estimate_m[1] - ty),
                     "estimation_2sigma_m": 2.0 * math.sqrt(max(largest, 0.0)),
-                    "connected_fraction": len(est.connected) / robots,
-                    "connected_fraction_so_far": self._connected / self._possible,
+                    "robots_connected_share": len(est.connected) / robots,
+                    "uplinks_connected_share_so_far": self._connected / self._possible,
                 }
             )
         return out

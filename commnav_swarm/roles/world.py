@@ -5,14 +5,14 @@ The world integrates nothing on the robots' behalf: robots own their state (Eq. 
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 
 import numpy as np
 
+from commnav_swarm import events
 from commnav_swarm.environment import Environment
 from commnav_swarm.keys import WORLD
-from commnav_swarm.messages import RUN_COMPLETE, NodeEvent, RobotReport, Tick
+from commnav_swarm.messages import NodeEvent, RobotReport, Tick
 from commnav_swarm.model.target import next_position
 
 Point = tuple[float, float]
@@ -72,4 +72,4 @@ def run_complete(env: Environment) -> NodeEvent:
     """The event that closes a run of K steps, at step K: the world after its last step, at run time K·dt, which is
     where a recording's time span ends (the simulator and the world process publish the same event)."""
     steps = env.scenario.steps
-    return NodeEvent(step=steps, sender=WORLD, event=RUN_COMPLETE, node=WORLD, detail=json.dumps({"steps": steps}))
+    return NodeEvent.of(events.RunComplete(steps=steps), sender=WORLD, node=WORLD, step=steps)

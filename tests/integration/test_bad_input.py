@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from mcap.reader import make_reader
 
 from commnav_swarm import messages as m
+from commnav_swarm.events import Stopped
 from commnav_swarm.keys import RECORDER
 from commnav_swarm.protocol import keyspace
 from commnav_swarm.recording.mcap_log import info
@@ -125,8 +126,8 @@ def test_garbage_on_every_key_changes_nothing(tmp_path_factory, scenario: str, i
                 ticks += 1
             elif channel.topic.startswith("/event/"):
                 event = m.decode(msg.data, m.NodeEvent)
-                if event.event == "stopped":
-                    rejected.update(json.loads(event.detail)["rejected"])
+                if (stopped := event.detail_as(Stopped)) is not None:
+                    rejected.update(stopped.rejected)
     assert ticks == steps  # garbage never landed on a valid channel
     dt_s = prepared(scenario)[0].dt_s
     # One clock, garbage included: from tick 0 to the world's run_complete event at step K.

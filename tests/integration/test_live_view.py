@@ -74,7 +74,7 @@ def test_a_foxglove_client_sees_the_swarm_live_and_the_run_is_unchanged(tmp_path
     entities = {e["id"]: e for scene in scenes for e in scene["entities"]}
     assert len(entities["robots"]["cylinders"]) == 4  # the default swarm, robot by robot
     assert {"obstacles", "safe_disc", "target", "links"} <= set(entities)
-    fractions = [m["connected_fraction"] for m in metrics if "connected_fraction" in m]
+    fractions = [m["robots_connected_share"] for m in metrics if "robots_connected_share" in m]
     assert fractions and all(0.0 <= f <= 1.0 for f in fractions)  # steps with an estimate carry the figure
     reference = summary_of(commnav("sim", "--steps", str(STEPS), "--json"))
     assert json.loads(out)["history_sha256"] == reference["history_sha256"]  # watching changed nothing

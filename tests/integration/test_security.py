@@ -13,6 +13,7 @@ from mcap.reader import make_reader
 
 from commnav_swarm import messages as m
 from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions
+from commnav_swarm.events import Stopped
 from commnav_swarm.security import make_certs, write_profile
 from tests.integration.swarm import LiveSwarm, commnav, free_port, summary_of
 
@@ -134,8 +135,8 @@ def test_a_robot_cannot_speak_for_another_and_secure_runs_match_plain_ones(pki, 
                 own_key_garbage += json.loads(msg.data)["key"].endswith("/tx/2")
             if channel.topic == "/event/base":
                 event = m.decode(msg.data, m.NodeEvent)
-                if event.event == "stopped":
-                    base_rejects = json.loads(event.detail)["rejected"]
+                if (stopped := event.detail_as(Stopped)) is not None:
+                    base_rejects = stopped.rejected
     assert forged == 0  # the router dropped every forgery: nobody, not even the recorder, received one
     assert base_rejects == {}  # the base never saw one to reject
     assert own_key_garbage == 1  # …while robot-2's own key still went through (the rules are per key)

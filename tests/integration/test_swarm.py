@@ -16,6 +16,7 @@ from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 
 from commnav_swarm import messages
+from commnav_swarm.events import EventKind, RobotLost, Stopped, Timing
 from commnav_swarm.recording.mcap_log import TYPES_BY_SCHEMA, info
 from tests.integration.swarm import LiveSwarm, alive, commnav, summary_of, wait_until
 from tests.test_recording_validity import validate_every_message
@@ -140,10 +141,10 @@ def test_recorder_drops_nothing(fig3_run) -> None:
     """Every node says how many messages it published; the recording holds exactly that many from each."""
     _, _, record = fig3_run
     per_sender = recorded_by_sender(record)
-    stopped = {e.sender: json.loads(e.detail) for e in events(record) if e.event == "stopped"}
+    stopped = {e.sender: e.detail_as(Stopped) for e in events(record) if e.event == EventKind.STOPPED}
     assert set(stopped) >= {"world", "channel", "base", "0", "1", "2", "3"}
     for sender, report in stopped.items():
-        assert per_sender[sender] == report["published"], sender
+        assert report is not None and per_sender[sender] == report.published, sender
 
 
 def test_32_robots_in_lockstep_reproduce_the_simulator_with_a_complete_recording(tmp_path: Path) -> None:
@@ -158,9 +159,9 @@ def test_32_robots_in_lockstep_reproduce_the_simulator_with_a_complete_recording
     counts = topic_counts(record)
     assert all(counts[f"/{family}/{j}"] == 30 for family in ("tx", "rx", "report") for j in range(32))
     per_sender = recorded_by_sender(record)
-    stopped = {e.sender: json.loads(e.detail) for e in events(record) if e.event == "stopped"}
+    stopped = {e.sender: e.detail_as(Stopped) for e in events(record) if e.event == EventKind.STOPPED}
     assert set(stopped) >= {"world", "channel", "base", *map(str, range(32))}
-    assert {s: per_sender[s] for s in stopped} == {s: r["published"] for s, r in stopped.items()}
+    assert {s: per_sender[s] for s in stopped} == {s: r.published for s, r in stopped.items() if r is not None}
     assert validate_every_message(record) == info(record)["messages"]
 
 
@@ -176,7 +177,7 @@ def test_kill_9_robot_mid_run(tmp_path: Path) -> None:
     assert code == 3, stderr[-2000:]
     assert "robot 2 was killed by SIGKILL" in stderr
     assert summary is not None and summary["steps"] == 300 and summary["lost_robots"] == [2]
-    lost = [e for e in events(swarm.record) if e.event == "robot_lost"]
+    lost = [e for e in events(swarm.record) if e.event == EventKind.ROBOT_LOST]
     assert [e.node for e in lost] == ["2"] and 40 <= lost[0].step < 300
     assert summary["final"]["positions_m"][2] == [None, None]
     # Connected over the whole run: the steps after its death count as not connected; and over its live steps.
@@ -204,7 +205,7 @@ def test_a_killed_robot_restarted_without_id_claims_its_id_and_rejoins(tmp_path:
     assert code == 3, stderr[-2000:]  # the supervisor still reports the child it lost
     assert summary is not None and summary["steps"] == 300 and summary["lost_robots"] == [2]
     world = [e for e in events(swarm.record) if e.sender == "world" and e.node == "2"]
-    assert [e.event for e in world] == ["robot_lost", "robot_rejoined"]
+    assert [e.event for e in world] == [EventKind.ROBOT_LOST, EventKind.ROBOT_REJOINED]
     assert 40 <= world[0].step < world[1].step < 300
     assert summary["final"]["positions_m"][2] != [None, None]  # it moved again until the end
     assert "robot id 2 claimed" in (swarm.record.with_suffix(".logs") / "world.log").read_text()
@@ -302,13 +303,12 @@ def test_realtime_clock_records_lateness(tmp_path: Path) -> None:
         swarm.close()
     assert code == 0, stderr[-3000:]
     assert summary["steps"] == 100 and time.monotonic() - t0 >= 3.0  # wall-clock pacing: 70 steps at 20 Hz left
-    timing = [json.loads(e.detail) for e in events(swarm.record) if e.event == messages.TIMING]
+    timing = [t for e in events(swarm.record) if (t := e.detail_as(Timing)) is not None]
     assert len(timing) == 100
-    assert all(isinstance(t["tick_lag_s"], float) for t in timing)
-    missed = [t for t in timing if t["reports_missing"]]
-    late = [x for t in timing for x in t["late_reports_s"]]
+    missed = [t for t in timing if t.reports_missing]
+    late = [x for t in timing for x in t.late_reports_s]
     assert missed and late and min(late) > 0  # the frozen robot's reports came after their tick's deadline
-    assert sum(t["reports_on_time"] for t in timing) > 0.9 * 4 * 100
+    assert sum(t.reports_on_time for t in timing) > 0.9 * 4 * 100
     assert 0 < summary["late_fraction"] < 0.2  # the frozen robot's late envelopes, among all of the run's
 
 
@@ -320,15 +320,18 @@ def test_a_frozen_robot_is_dropped_and_only_it(tmp_path: Path) -> None:
         swarm.wait_for_step(20)
         victim = swarm.children()["1"]
         os.kill(victim, signal.SIGSTOP)
-        wait_until(lambda: any(e.event == "robot_lost" for e in swarm.world_events), 60, "the frozen robot's loss")
+        wait_until(
+            lambda: any(e.event == EventKind.ROBOT_LOST for e in swarm.world_events), 60, "the frozen robot's loss"
+        )
         os.kill(victim, signal.SIGCONT)  # it wakes up outside the roster and leaves
         code, summary, stderr = swarm.finish()
     finally:
         swarm.close()
     assert code == 3, stderr[-3000:]
     assert summary["steps"] == 120 and summary["lost_robots"] == [1]
-    lost = [e for e in events(swarm.record) if e.event == "robot_lost"]
-    assert [e.node for e in lost] == ["1"] and "no report" in lost[0].detail
+    lost = [e for e in events(swarm.record) if e.event == EventKind.ROBOT_LOST]
+    reason = lost[0].detail_as(RobotLost)
+    assert [e.node for e in lost] == ["1"] and reason is not None and "no report" in reason.reason
 
 
 def test_an_independent_client_decodes_the_documented_keys(tmp_path: Path) -> None:
