@@ -96,24 +96,24 @@ class StepAssembler:
         r_s = self.env.scenario.sensing.sweet_spot_radius_m
         sweet = metrics.step_sweet_spot_errors_m([r.position_m for r in reports], tick.target_m, r_s)
         robots = max(len(tick.robots), 1)
-        out: dict[str, Any] = {
-            "step": tick.step,
-            "t_s": tick.t_s,
-            "robots_alive": len(tick.robots),
-            "mean_sweet_spot_error_m": sum(sweet) / len(sweet) if sweet else 0.0,
-            "max_sweet_spot_error_m": max(sweet, default=0.0),
-        }
+        figures = events.Progress(
+            step=tick.step,
+            t_s=tick.t_s,
+            robots_alive=len(tick.robots),
+            mean_sweet_spot_error_m=sum(sweet) / len(sweet) if sweet else 0.0,
+            max_sweet_spot_error_m=max(sweet, default=0.0),
+        )
         if est is not None:
             (pxx, pxy), (_, pyy) = est.covariance_m2
             largest = float(largest_eigenvalue(pxx, pxy, pyy))
             self._connected += len(est.connected)
             self._possible += robots
-            out.update(
-                {
-                    "estimation_error_m": math.hypot(est.estimate_m[0] - tx, est.estimate_m[1] - ty),
-                    "estimation_2sigma_m": 2.0 * math.sqrt(max(largest, 0.0)),
-                    "robots_connected_share": len(est.connected) / robots,
-                    "uplinks_connected_share_so_far": self._connected / self._possible,
-                }
+            figures = msgspec.structs.replace(
+                figures,
+                estimation_error_m=math.hypot(est.estimate_m[0] - tx, est.estimate_m[1] - ty),
+                estimation_2sigma_m=2.0 * math.sqrt(max(largest, 0.0)),
+                robots_connected_share=len(est.connected) / robots,
+                uplinks_connected_share_so_far=self._connected / self._possible,
             )
+        out: dict[str, Any] = msgspec.to_builtins(figures)  # the figures of an estimate-less step are left out
         return out
