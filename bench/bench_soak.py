@@ -31,9 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the schema check
 
 from commnav_swarm import messages as m
 from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions
-from commnav_swarm.events import EventKind
-from commnav_swarm.nodes.recorder_node import PROGRESS
-from commnav_swarm.nodes.world_node import ROBOT_REJOINED
+from commnav_swarm.events import EventKind, Progress
 from commnav_swarm.supervisor import free_tcp_port
 from tests.test_recording_validity import validate_every_message
 
@@ -86,8 +84,8 @@ class Watch:
             return
         with self.changed:
             self.events.append(event)
-            if event.event == PROGRESS:
-                self.step = int(json.loads(event.detail)["step"])
+            if (progress := event.detail_as(Progress)) is not None:
+                self.step = progress.step
             self.changed.notify_all()
 
     def wait_for(self, what: str, node: str, after: int, timeout_s: float) -> bool:
@@ -220,7 +218,7 @@ def realtime_kills(steps: int, kills: int, robots: int, every_s: float, tmp: Pat
             with open(tmp / f"restarted-{n}.log", "wb") as log:
                 restarted.append(subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT))
             victim = restarted[-1].pid
-            if not watch.wait_for(ROBOT_REJOINED, victim_name, n, 60):
+            if not watch.wait_for(EventKind.ROBOT_REJOINED, victim_name, n, 60):
                 print(f"  restart {n + 1}: the robot never rejoined")
                 break
             done += 1
@@ -231,7 +229,7 @@ def realtime_kills(steps: int, kills: int, robots: int, every_s: float, tmp: Pat
     summary = json.loads(out) if out.strip() else None
     events = recorded_events(record)
     lost = sum(1 for e in events if e.event == EventKind.ROBOT_LOST and e.node == victim_name)
-    back = sum(1 for e in events if e.event == ROBOT_REJOINED and e.node == victim_name)
+    back = sum(1 for e in events if e.event == EventKind.ROBOT_REJOINED and e.node == victim_name)
     key = lambda e: (e.sender, e.event, e.node, e.step, e.detail)  # noqa: E731
     seen = {key(e) for e in watch.events}
     missing = seen - {key(e) for e in events} - {key(e) for e in watch.events if e.sender == "recorder"}
