@@ -4,6 +4,7 @@ saved run whose summary lacks a field instead of failing on it."""
 
 from __future__ import annotations
 
+import ast
 import json
 import re
 from pathlib import Path
@@ -12,6 +13,7 @@ import msgspec
 import pytest
 
 import commnav_swarm
+import commnav_swarm.summary as summary_module
 from commnav_swarm.analysis.sweep import SweepSpec, run_sweep
 from commnav_swarm.summary import Final, Summary, from_builtins, to_builtins, to_json
 from tests.conftest import SUMMARY_KEYS
@@ -70,3 +72,17 @@ def test_a_sweep_recomputes_a_saved_run_whose_summary_lacks_a_field(tmp_path: Pa
     assert (again.computed, again.reused) == (1, 1)
     assert "missed_uplinks" in json.loads(saved[0].read_text())["summary"]  # saved again, whole
     assert again.rows == first.rows
+
+
+def test_every_summary_field_has_a_docstring() -> None:
+    """The fields are the documentation of the JSON object (the API reference renders them)."""
+    tree = ast.parse(Path(summary_module.__file__).read_text())
+    undocumented = []
+    for cls in (n for n in tree.body if isinstance(n, ast.ClassDef)):
+        body = cls.body
+        for i, stmt in enumerate(body):
+            if isinstance(stmt, ast.AnnAssign) and isinstance(stmt.target, ast.Name):
+                doc = body[i + 1] if i + 1 < len(body) else None
+                if not (isinstance(doc, ast.Expr) and isinstance(doc.value, ast.Constant)):
+                    undocumented.append(f"{cls.name}.{stmt.target.id}")
+    assert undocumented == []
