@@ -6,36 +6,45 @@ scenario, so no test depends on how a controller comes out on a preset.
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
 
+import msgspec
 import numpy as np
 import pytest
 
 from commnav_swarm import metrics
 from commnav_swarm.analysis import claims
+from commnav_swarm.summary import OperatingPoint, Summary, from_builtins
 
 SEEDS = range(12)
 
 
+TEMPLATE = from_builtins(json.loads((Path(__file__).parent / "data" / "fig3_summary_60.json").read_text()))
+"""A real summary whose fields the synthetic runs replace (every rule reads a Summary, as sweeps hand them)."""
+
+
 def run(seed: int, connected: float = 1.0, error_m: float = 0.1, rmse_m: float = 0.05, converged: int | None = 50,
-        margin_db: float = 6.0, robots: int = 4, map_rmse_db: float = 3.0) -> dict:  # fmt: skip
+        margin_db: float = 6.0, robots: int = 4, map_rmse_db: float = 3.0) -> Summary:  # fmt: skip
     """A summary with the fields the rules read; ``connected`` is every robot's connected fraction."""
     jitter = 1e-3 * ((seed * 7919) % 13 - 6)  # per-seed noise, so an interval has a width
-    return {
-        "seed": seed,
-        "steps": 300,
-        "connected_fraction": [min(1.0, max(0.0, connected + jitter))] * robots,
-        "time_avg_sweet_spot_error_m": error_m + jitter,
-        "rmse_m": rmse_m + jitter,
-        "convergence_step": converged,
-        "random_search_steps": [3] * robots,
-        "min_clearance_m": 0.5,
-        "min_disc_margin_m": 0.5,
-        "shield_activations": [0] * robots,
-        "map_rmse_db_start": map_rmse_db + 1.0,
-        "map_rmse_db": map_rmse_db,
-        "operating_point": metrics.operating_point([margin_db] * robots),
-    }
+    return msgspec.structs.replace(
+        TEMPLATE,
+        seed=seed,
+        steps=300,
+        connected_fraction=[min(1.0, max(0.0, connected + jitter))] * robots,
+        time_avg_sweet_spot_error_m=error_m + jitter,
+        rmse_m=rmse_m + jitter,
+        convergence_step=converged,
+        random_search_steps=[3] * robots,
+        min_clearance_m=0.5,
+        min_disc_margin_m=0.5,
+        shield_activations=[0] * robots,
+        map_rmse_db_start=map_rmse_db + 1.0,
+        map_rmse_db=map_rmse_db,
+        operating_point=OperatingPoint(**metrics.operating_point([margin_db] * robots)),
+    )
 
 
 def runs(**kw) -> list[dict]:
@@ -88,11 +97,13 @@ def test_convergence_and_noisy_map_rules() -> None:
     assert claims.convergence_claim("3", "c", runs())["verdict"] == "agrees"
     half = runs()[:6] + runs(converged=None)[6:]
     assert claims.convergence_claim("3", "c", half)["verdict"] == "partly"
-    crossed = [dict(s, min_disc_margin_m=-1.0) for s in runs()]
+    crossed = [msgspec.structs.replace(s, min_disc_margin_m=-1.0) for s in runs()]
     assert claims.convergence_claim("7", "c", crossed)["verdict"] == "disagrees"  # left the safe disc
     perfect = runs(converged=40)
     assert claims.noisy_map_claim(perfect, runs(connected=0.9, converged=60))["verdict"] == "agrees"
-    never_lost = [dict(s, random_search_steps=[0] * 4, connected_fraction=[1.0] * 4) for s in perfect]
+    never_lost = [
+        msgspec.structs.replace(s, random_search_steps=[0] * 4, connected_fraction=[1.0] * 4) for s in perfect
+    ]
     assert claims.noisy_map_claim(perfect, never_lost)["verdict"] == "disagrees"
 
 

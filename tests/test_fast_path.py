@@ -159,7 +159,7 @@ def test_a_run_inside_a_sweep_has_the_digest_of_the_same_run_alone(tmp_path) -> 
     for point in points(SWEEP):
         alone = sim_alone(point_overrides(point))
         inside = summaries[point.id]
-        assert inside["history_sha256"] == alone["history_sha256"], point.label
+        assert inside.history_sha256 == alone["history_sha256"], point.label
         searched += sum(alone["random_search_steps"])
         dropped += alone["packets"]["sent"] - alone["packets"]["delivered"]
     assert searched > 0 and dropped > 0  # the grid holds runs where packets drop and robots search

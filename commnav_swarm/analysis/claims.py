@@ -53,23 +53,24 @@ from typing import Any
 
 from commnav_swarm.analysis.stats import fraction_interval, interval, nonnegative_interval
 from commnav_swarm.metrics import CONSIDERABLE_LOSS
+from commnav_swarm.summary import Summary
 
 MIN_RUNS = 10
 """Below this many paired seeds ``commnav paper`` warns: the intervals are wide, a verdict may flip with more runs."""
 SMALL_SURVEY_SHARE = 0.05
 """The extension's "small" site survey: at most this share of the map cells inside the workspace."""
 
-Summaries = list[dict[str, Any]]
-"""Run summaries (``commnav sim --json`` objects) of one experiment, in run order (run r: seed of run r)."""
+Summaries = list[Summary]
+"""Run summaries of one experiment, in run order (run r: seed of run r)."""
 
 
-def differences(a: Summaries, b: Summaries, metric: Callable[[dict[str, Any]], float]) -> dict[int, float]:
+def differences(a: Summaries, b: Summaries, metric: Callable[[Summary], float]) -> dict[int, float]:
     """Seed → metric(b's run) − metric(a's run), for the seeds both experiments ran."""
-    by_seed = {s["seed"]: metric(s) for s in a}
-    return {s["seed"]: metric(s) - by_seed[s["seed"]] for s in b if s["seed"] in by_seed}
+    by_seed = {s.seed: metric(s) for s in a}
+    return {s.seed: metric(s) - by_seed[s.seed] for s in b if s.seed in by_seed}
 
 
-def paired(a: Summaries, b: Summaries, metric: Callable[[dict[str, Any]], float]) -> dict[str, Any]:
+def paired(a: Summaries, b: Summaries, metric: Callable[[Summary], float]) -> dict[str, Any]:
     """Interval of metric(b[r]) − metric(a[r]) over the runs r present in both (matched by seed)."""
     return interval(list(differences(a, b, metric).values()))
 
@@ -102,43 +103,43 @@ def verdict(parts: Sequence[bool]) -> str:
 # --- per-run figures -------------------------------------------------------------------------------------------
 
 
-def convergence(s: dict[str, Any]) -> float:
+def convergence(s: Summary) -> float:
     """Convergence step, or the run length where the run never converged (censored: a lower bound)."""
-    return float(s["convergence_step"] if s["convergence_step"] is not None else s["steps"])
+    return float(s.convergence_step if s.convergence_step is not None else s.steps)
 
 
-def connected(s: dict[str, Any]) -> float:
-    return sum(s["connected_fraction"]) / len(s["connected_fraction"])
+def connected(s: Summary) -> float:
+    return sum(s.connected_fraction) / len(s.connected_fraction)
 
 
-def worst_connected(s: dict[str, Any]) -> float:
-    return min(s["connected_fraction"])
+def worst_connected(s: Summary) -> float:
+    return min(s.connected_fraction)
 
 
-def searching(s: dict[str, Any]) -> float:
-    return float(sum(s["random_search_steps"]))
+def searching(s: Summary) -> float:
+    return float(sum(s.random_search_steps))
 
 
-def avg_error(s: dict[str, Any]) -> float:
-    return float(s["time_avg_sweet_spot_error_m"]) if s["time_avg_sweet_spot_error_m"] is not None else math.nan
+def avg_error(s: Summary) -> float:
+    return float(s.time_avg_sweet_spot_error_m) if s.time_avg_sweet_spot_error_m is not None else math.nan
 
 
-def rmse(s: dict[str, Any]) -> float:
-    return float(s["rmse_m"]) if s["rmse_m"] is not None else math.nan
+def rmse(s: Summary) -> float:
+    return float(s.rmse_m) if s.rmse_m is not None else math.nan
 
 
-def disconnected(s: dict[str, Any]) -> float:
+def disconnected(s: Summary) -> float:
     """The share of the time the robots were not connected to the base (mean over the robots)."""
     return 1.0 - connected(s)
 
 
-def margin(s: dict[str, Any]) -> float:
+def margin(s: Summary) -> float:
     """The run's settled margin over γ_t [dB] (``operating_point.margin_db``), NaN where no robot was alive."""
-    value = (s.get("operating_point") or {}).get("margin_db")
+    value = s.operating_point.margin_db
     return float(value) if value is not None else math.nan
 
 
-DEGRADATION_METRICS: dict[str, Callable[[dict[str, Any]], float]] = {
+DEGRADATION_METRICS: dict[str, Callable[[Summary], float]] = {
     "disconnected_fraction": disconnected,
     "convergence_step": convergence,
     "time_avg_sweet_spot_error_m": avg_error,
@@ -150,10 +151,10 @@ DEGRADATION_METRICS: dict[str, Callable[[dict[str, Any]], float]] = {
 
 
 def convergence_claim(figure: str, claim: str, runs: Summaries) -> dict[str, Any]:
-    converged = sum(s["convergence_step"] is not None for s in runs)
+    converged = sum(s.convergence_step is not None for s in runs)
     # Clear of every body and inside the safe disc (its edge is where the constraint of Eq. 15 holds): the two are
     # separate summary fields, and the claim needs both.
-    clear = all((s["min_clearance_m"] or 0.0) > 0.0 and (s["min_disc_margin_m"] or 0.0) > 0.0 for s in runs)
+    clear = all((s.min_clearance_m or 0.0) > 0.0 and (s.min_disc_margin_m or 0.0) > 0.0 for s in runs)
     share = converged / max(len(runs), 1)
     return {
         "figure": figure,
@@ -165,9 +166,9 @@ def convergence_claim(figure: str, claim: str, runs: Summaries) -> dict[str, Any
             "converged_runs": converged,
             "convergence_step": nonnegative_interval([convergence(s) for s in runs]),
             "time_avg_sweet_spot_error_m": nonnegative_interval([avg_error(s) for s in runs]),
-            "min_clearance_m": min((s["min_clearance_m"] for s in runs), default=None),
-            "min_disc_margin_m": min((s["min_disc_margin_m"] for s in runs), default=None),
-            "shield_activations": sum(sum(s["shield_activations"]) for s in runs),
+            "min_clearance_m": min((s.min_clearance_m for s in runs), default=None),
+            "min_disc_margin_m": min((s.min_disc_margin_m for s in runs), default=None),
+            "shield_activations": sum(sum(s.shield_activations) for s in runs),
             "connected_fraction": fraction_interval([connected(s) for s in runs]),
         },
     }
@@ -283,8 +284,8 @@ def robustness_claim(
     }
 
 
-def map_rmse(s: dict[str, Any]) -> float:
-    return float(s["map_rmse_db"]) if s.get("map_rmse_db") is not None else math.nan
+def map_rmse(s: Summary) -> float:
+    return float(s.map_rmse_db) if s.map_rmse_db is not None else math.nan
 
 
 def learning_claim(
@@ -321,7 +322,7 @@ def learning_claim(
             "rmse_m": nonnegative_interval([rmse(s) for s in learned]),
             "rmse_learned_minus_reference_m": err,
             "convergence_step": nonnegative_interval([convergence(s) for s in learned]),
-            "map_rmse_db_start": nonnegative_interval([float(s["map_rmse_db_start"]) for s in learned]),
+            "map_rmse_db_start": nonnegative_interval([float(s.map_rmse_db_start) for s in learned]),
             "map_rmse_db": nonnegative_interval([map_rmse(s) for s in learned]),
         }
     return {

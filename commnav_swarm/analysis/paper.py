@@ -190,7 +190,7 @@ def judge_point(
         (claims.noisy_map_claim(perfect["fig3"], noisy["fig4"][default]), noisy["fig4"][default]),
         (
             claims.map_claim(
-                [map_mismatch_share(preset_of["fig4"], s["seed"], overrides) for s in noisy["fig4"][default]]
+                [map_mismatch_share(preset_of["fig4"], s.seed, overrides) for s in noisy["fig4"][default]]
             ),
             noisy["fig4"][default],
         ),
@@ -332,8 +332,8 @@ def _learning_csv(results: dict[str, dict[str, Any]], path: Path) -> None:
             ]
             for knowledge, n, runs in arms:
                 for s in runs:
-                    row = [preset, knowledge, n, s["seed"], claims.connected(s), s["rmse_m"], s["convergence_step"]]
-                    w.writerow([*row, s["map_rmse_db_start"], s["map_rmse_db"]])
+                    row = [preset, knowledge, n, s.seed, claims.connected(s), s.rmse_m, s.convergence_step]
+                    w.writerow([*row, s.map_rmse_db_start, s.map_rmse_db])
 
 
 def _plot_learning(results: dict[str, dict[str, Any]], path: Path, runs: int) -> None:
@@ -356,7 +356,7 @@ def _plot_learning(results: dict[str, dict[str, Any]], path: Path, runs: int) ->
             ax.errorbar(xs, [m for m, _ in learned], yerr=[h for _, h in learned], marker="o", capsize=3,
                         label="learned (end of run)")  # fmt: skip
             if col == 2:
-                start = [mean_ci95([float(s["map_rmse_db_start"]) for s in r["learned"][n]]) for n in r["learned"]]
+                start = [mean_ci95([float(s.map_rmse_db_start) for s in r["learned"][n]]) for n in r["learned"]]
                 survey = {"marker": "s", "capsize": 3, "ls": "--", "color": "0.4", "label": "learned (survey only)"}
                 ax.errorbar(xs, [m for m, _ in start], yerr=[h for _, h in start], **survey)
             for k, summaries in r["fixed"].items():
@@ -399,10 +399,10 @@ def k_sweep_figure(by_k: dict[str, claims.Summaries], title: str):
     interval, in steps of 5 %, to 100 %): on a 0–100 % axis the differences the claims are about would vanish."""
     fig, ax = report.subplots(figsize=(7.5, 4.8))
     ks = list(by_k)
-    robots = len(by_k[ks[0]][0]["connected_fraction"])
+    robots = len(by_k[ks[0]][0].connected_fraction)
     lowest = 1.0
     for j in range(robots):
-        per_k = [mean_ci95([s["connected_fraction"][j] for s in by_k[k]]) for k in ks]
+        per_k = [mean_ci95([s.connected_fraction[j] for s in by_k[k]]) for k in ks]
         lowest = min(lowest, *(max(m - h, 0.0) for m, h in per_k))
         ax.errorbar(
             [float(k) for k in ks],

@@ -145,9 +145,7 @@ class Outcome:
     computed: int
     reused: int
     failures: list[dict[str, Any]] = field(default_factory=list)
-    # every finished run's summary in point order, in its mapping form (``summary.to_builtins``: the JSON object of
-    # ``commnav sim --json``), which the paper's claims read
-    summaries: list[tuple[Point, dict[str, Any]]] = field(default_factory=list)
+    summaries: list[tuple[Point, Summary]] = field(default_factory=list)  # every finished run's, in point order
     runs: list[dict[str, Any]] = field(default_factory=list)  # the rows of runs.csv, in point order
 
 
@@ -318,8 +316,7 @@ def run_sweep(
     write_failures(out_dir / "failures.csv", failures)
     if rows and spec.vary:
         plot_sweep(run_rows, spec.vary, out_dir / "sweep.png", title=f"{spec.scenario}: {spec.runs} runs per value")
-    summaries = [(p, to_builtins(s)) for p, s in done]  # the mapping form the paper's claims read
-    return Outcome(rows, len(todo) - len(failures), reused, failures, summaries, run_rows)
+    return Outcome(rows, len(todo) - len(failures), reused, failures, done, run_rows)
 
 
 def _identity_columns(varied: list[str]) -> list[str]:

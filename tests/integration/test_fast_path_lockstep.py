@@ -28,7 +28,7 @@ def test_sweep_runs_equal_lockstep_swarms(tmp_path: Path) -> None:
         for item in point_overrides(point):
             args += ["--set", item]
         up = summary_of(commnav(*args))
-        assert up["history_sha256"] == inside[point.id]["history_sha256"], point.label
+        assert up["history_sha256"] == inside[point.id].history_sha256, point.label
         assert up["packets"]["delivered"] < up["packets"]["sent"], point.label  # packets really dropped
         searched += sum(up["random_search_steps"])
     assert searched > 0  # and some centralized robot searched randomly
