@@ -14,20 +14,19 @@ Scenario settings are given as ``overrides``: a mapping of the dotted paths ``--
 from __future__ import annotations
 
 import contextlib
-import signal
 import tempfile
-import threading
 import typing
 import warnings
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from commnav_swarm.errors import CommnavError, DataError, MissingExtra, RunFailed, RunInterrupted, UsageError
+from commnav_swarm.errors import CommnavError, DataError, UsageError
 from commnav_swarm.options import UpOptions
 from commnav_swarm.paths import input_file, output_dir, output_file
 from commnav_swarm.presets import DEFAULT_PRESET
 from commnav_swarm.run import Run
+from commnav_swarm.run_point import run_swarm
 from commnav_swarm.runs import override_items, prepare, read_value, setting_text
 from commnav_swarm.scenario import Mode
 
@@ -106,48 +105,6 @@ def swarm(
         **options,
     )
     return run_swarm(opts, on_progress, on_notice)
-
-
-def run_swarm(
-    opts: UpOptions,
-    on_progress: Callable[[dict[str, Any]], None] | None = None,
-    on_notice: Callable[[str], None] | None = None,
-) -> Run:
-    """:func:`swarm` for an options record (what ``commnav up`` parsed)."""
-    from commnav_swarm.live_view import LiveViewUnavailable
-    from commnav_swarm.supervisor import Supervisor
-
-    try:
-        sup = Supervisor(opts, on_progress=on_progress, on_notice=on_notice)
-    except LiveViewUnavailable as exc:  # before any process starts: only the SDK can be missing here
-        raise MissingExtra(str(exc)) from None
-    with _signals_stop(sup.stop):
-        outcome = sup.run()
-    run = Run.of(outcome.history, outcome.record, tuple(outcome.failures)) if outcome.history is not None else None
-    if outcome.exit_code == RunInterrupted.exit_code:
-        raise RunInterrupted([f for f in outcome.failures if f != "interrupted"], run, outcome.record)
-    if run is None or outcome.exit_code == RunFailed.exit_code:
-        raise RunFailed(outcome.failures, run, outcome.record)
-    return run
-
-
-@contextlib.contextmanager
-def _signals_stop(stop: threading.Event) -> Iterator[None]:
-    """While the swarm runs, SIGINT, SIGTERM and SIGHUP (its terminal closed) ask it to stop cleanly (children
-    stopped, the recording finished) instead of raising in the middle of the supervisor, or killing it without
-    cleanup; the previous handlers come back afterwards. Signals can be handled only on the main thread: elsewhere
-    nothing changes."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = {signum: signal.getsignal(signum) for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
-    for signum in previous:
-        signal.signal(signum, lambda *_: stop.set())
-    try:
-        yield
-    finally:
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
 
 
 def load(path: str | Path) -> Run:

@@ -10,9 +10,10 @@ import struct
 import subprocess
 from pathlib import Path
 
+import msgspec
 import pytest
 
-from commnav_swarm import sim
+from commnav_swarm import history, sim
 from commnav_swarm.analysis import claims, paper, stats
 from commnav_swarm.analysis.report import FIGURES, write_report
 from commnav_swarm.analysis.sweep import run_seed
@@ -73,7 +74,11 @@ def test_figures_share_one_time_axis_fit_their_panels_and_their_data() -> None:
         fig = report.plot_learned_maps(h)
         images = [ax for ax in fig.axes if ax.get_images()]
         assert len(images) == panels and fig.get_size_inches()[0] <= 5.2 * panels + 1.0
-    connected = {k: [{"connected_fraction": [0.95 + 0.01 * r, 0.97]} for r in range(3)] for k in ("0", "16")}
+    one = history.summary(fixed)
+    connected = {
+        k: [msgspec.structs.replace(one, connected_fraction=[0.95 + 0.01 * r, 0.97]) for r in range(3)]
+        for k in ("0", "16")
+    }
     low, high = paper.k_sweep_figure(connected, "Fig. 6").axes[0].get_ylim()
     assert 80 <= low <= 94 and high <= 101  # fitted to 94–99 %, not 0–100 %
 
@@ -276,7 +281,7 @@ def test_paper_judges_every_claim_on_paired_seeds_at_both_operating_points(tmp_p
             assert d["centralized_degradation"]["n"] == d["decentralized_degradation"]["n"] == 2
     readme = (tmp_path / "README.md").read_text()
     assert "--set channel.noise_floor_db=0, --seed 3" in readme
-    assert all(f"| Fig. {n} |" in readme for n in range(3, 10))
+    assert all(f"| Fig. {n} " in readme for n in range(3, 10))
     assert "| wide: verdict (margin) | constrained: verdict (margin) |" in readme and "not in the paper" in readme
     assert len(list((tmp_path / "runs" / "constrained" / "fig3" / "runs").glob("*.json"))) == 2  # resumable
     warning = "only 2 paired seeds per experiment (fewer than 10)"
@@ -308,7 +313,7 @@ def test_paper_figures_and_connectivity_rising_with_k(tmp_path: Path) -> None:
         assert width >= 500 and height >= 300
     readme = (tmp_path / "README.md").read_text()
     assert "--set channel.noise_floor_db=0, --seed 3" in readme
-    assert all(f"| Fig. {n} |" in readme for n in range(3, 10))
+    assert all(f"| Fig. {n} " in readme for n in range(3, 10))
     for fig in ("fig6", "fig9"):
         rows = read_csv(tmp_path / f"{fig}.csv")
         by_k: dict[str, list[float]] = {}

@@ -48,3 +48,76 @@ def test_every_package_is_installed() -> None:
     listed = set(tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
     found = {".".join(p.parent.relative_to(root).parts) for p in (root / "commnav_swarm").rglob("__init__.py")}
     assert found <= listed, sorted(found - listed)
+
+
+def package_imports() -> dict[str, set[str]]:
+    """Module → the package modules it imports, function-level and ``TYPE_CHECKING`` imports included (an import
+    that runs later is still a dependency)."""
+    root = MODEL_DIR.parents[1]
+    modules = {
+        ".".join(p.relative_to(root).with_suffix("").parts).removesuffix(".__init__"): p
+        for p in (root / "commnav_swarm").rglob("*.py")
+    }
+    graph: dict[str, set[str]] = {}
+    for name, path in modules.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        found: set[str] = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                found.update(a.name for a in node.names)
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    base = ".".join(
+                        package.split(".")[: len(package.split(".")) - node.level + 1] + ([base] if base else [])
+                    )
+                found.add(base)
+                found.update(f"{base}.{a.name}" for a in node.names)  # `from pkg import module`
+        graph[name] = {m for m in found if m in modules and m != name}
+    return graph
+
+
+def cycles_within(graph: dict[str, set[str]], prefixes: tuple[str, ...]) -> list[list[str]]:
+    """The import cycles among the modules whose names start with one of ``prefixes`` (strongly connected
+    components of more than one module, by Tarjan's algorithm)."""
+    nodes = [n for n in graph if n.startswith(prefixes)]
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in graph[v]:
+            if w not in nodes:
+                continue
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                out.append(sorted(component))
+
+    for v in nodes:
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_the_analysis_sits_below_the_api_without_cycles() -> None:
+    """docs/design.md, *Layers*: the API calls the analysis and the run core, never the reverse; the analysis and
+    the API import each other in no cycle, function-level imports included."""
+    graph = package_imports()
+    upward = {m for m in graph if m.startswith("commnav_swarm.analysis") and "commnav_swarm.api" in graph[m]}
+    assert upward == set(), f"the analysis imports the API: {sorted(upward)}"
+    assert cycles_within(graph, ("commnav_swarm.analysis", "commnav_swarm.api", "commnav_swarm.run")) == []
+    assert graph["commnav_swarm.analysis.stats"] == set()  # the statistics need nothing of the package

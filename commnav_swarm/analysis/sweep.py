@@ -198,11 +198,14 @@ def run_point(point: Point) -> Summary:
     """Run one point (in this process, or as a swarm of processes over Zenoh) and return its summary."""
     overrides = point_overrides(point)
     if point.transport == "zenoh":
-        from commnav_swarm.api import swarm
+        from commnav_swarm.options import UpOptions
+        from commnav_swarm.run_point import run_swarm
 
         with tempfile.TemporaryDirectory() as tmp:  # a run that failed raises RunFailed, kept as this point's error
-            record = Path(tmp) / "run.mcap"
-            return swarm(point.scenario, overrides=overrides, robots=point.robots, record=record).summary
+            opts = UpOptions(
+                scenario=point.scenario, overrides=tuple(overrides), robots=point.robots, record=Path(tmp) / "run.mcap"
+            )
+            return run_swarm(opts).summary
     from commnav_swarm import sim
     from commnav_swarm.history import summary
     from commnav_swarm.runs import prepare
