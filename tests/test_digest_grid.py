@@ -22,5 +22,8 @@ def test_the_digest_of_each_grid_point_is_unchanged(point: str) -> None:
 
 
 def test_the_grid_tells_its_points_apart() -> None:
-    """Every point has its own digest: a grid whose runs collapsed to one history would pin nothing."""
-    assert len(set(GRID["digests"].values())) == len(GRID["digests"]) == 24
+    """Within a preset, every mode and seed has its own digest: a grid whose runs collapsed to one history would pin
+    nothing. (fig7 is fig3 decentralized and fig8 is fig4 decentralized, so across presets some points coincide.)"""
+    for preset in {point.split("/")[0] for point in GRID["digests"]}:
+        mine = [d for point, d in GRID["digests"].items() if point.startswith(preset + "/")]
+        assert len(set(mine)) == len(mine) == 6, preset
