@@ -13,6 +13,8 @@ from typing import Annotated, Any, ClassVar, Literal, TypeVar
 
 import msgspec
 
+from commnav_swarm.protocol.names import FUSE, ROUTE_DOWN, ROUTE_NOW, ROUTE_UP, SENSE
+
 Step = Annotated[int, msgspec.Meta(ge=0)]
 RobotId = Annotated[int, msgspec.Meta(ge=0)]
 Point = tuple[float, float]
@@ -173,7 +175,7 @@ class Outbox(Message, kw_only=True):
     """
 
     description: ClassVar[str] = "a node's packets for one phase (robot: sense, base: fuse)"
-    phase: Literal["sense", "fuse"]
+    phase: Literal[SENSE, FUSE]  # the phases that send (commnav_swarm.phases)
     packets: tuple[Addressed, ...] = ()
 
 
@@ -181,7 +183,7 @@ class LinkBatch(Message, kw_only=True):
     """The channel proxy → the log: the decision on every packet of one phase (SNR, threshold, delivered)."""
 
     description: ClassVar[str] = "the proxy's keep/drop decision on every packet of one phase"
-    phase: Literal["route_up", "route_down", "realtime"]
+    phase: Literal[ROUTE_UP, ROUTE_DOWN, ROUTE_NOW]
     decisions: tuple[LinkDecision, ...] = ()
 
 
@@ -193,7 +195,7 @@ class Inbox(Message, kw_only=True):
     """
 
     description: ClassVar[str] = "the packets the proxy delivered to one node in a phase"
-    phase: Literal["route_up", "route_down", "realtime"]
+    phase: Literal[ROUTE_UP, ROUTE_DOWN, ROUTE_NOW]
     packets: tuple[Addressed, ...] = ()
 
 

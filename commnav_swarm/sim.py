@@ -1,4 +1,4 @@
-"""The in-process simulator: the role steps of :mod:`commnav_swarm.roles` over the in-memory bus.
+"""The in-process simulator: the phase table (:mod:`commnav_swarm.phases`) run over the in-memory bus.
 
 Every packet between robots and base goes through the channel role (an Outbox on ``tx/<src>`` → the proxy's
 decisions → an Inbox on ``rx/<dst>``), exactly as between the Zenoh processes, and the history is assembled from
@@ -8,14 +8,16 @@ what was published. Deterministic: same scenario and seed, same history.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from commnav_swarm.bus.memory import MemoryBus
 from commnav_swarm.environment import Environment
 from commnav_swarm.history import History, HistoryBuilder
-from commnav_swarm.keys import BASE, WORLD, Keys, robot_node
-from commnav_swarm.messages import Inbox, Outbox, encode
-from commnav_swarm.packet import outbox
-from commnav_swarm.roles import base, channel, robot, world
+from commnav_swarm.keys import WORLD, Keys, robot_node
+from commnav_swarm.messages import Tick, encode
+from commnav_swarm.phases import PHASES, ROLE, ROLES, StepContext
+from commnav_swarm.protocol import keyspace
+from commnav_swarm.roles import world
 from commnav_swarm.scenario import Scenario
 
 
@@ -41,46 +43,29 @@ def run(scenario: Scenario, env: Environment | None = None, record: Path | None 
 
 
 def _run(scenario: Scenario, env: Environment, keys: Keys, bus: MemoryBus, builder: HistoryBuilder) -> History:
-    bus.subscribe(keys.tx_all)
+    """The step as the phase table writes it: every phase in order, run by every node of its role (the robots of
+    the tick's roster), each taking the inputs queued for it and publishing its outputs."""
     n = len(scenario.robots)
-    for node in (BASE, *(robot_node(j) for j in range(n))):
-        bus.subscribe(keys.rx(node))
-
-    w = world.start(env)
-    robots = {j: robot.start(env, j) for j in range(n)}
-    b = base.start(env)
+    inlet: dict[tuple[str, str], str] = {}  # (phase, node) → the pattern its inputs are queued on
+    for phase in PHASES:
+        if phase.waits is not None:
+            for node in ROLE[phase.role].nodes(n):
+                inlet[(phase.name, node)] = f"{keys.prefix}/{keyspace.reading(phase.waits, phase.role, node)}"
+                bus.subscribe(inlet[(phase.name, node)])
+    state: dict[str, Any] = {
+        node: role.start(env, node) for role in ROLES if role.start is not None for node in role.nodes(n)
+    }
+    plan = [(phase, ROLE[phase.role].per_robot) for phase in PHASES]
     for k in range(scenario.steps):
-        tick = world.tick(w, env)
-        bus.publish(keys.tick, tick)
-        for j in tick.robots:
-            robots[j], packets = robot.sense(robots[j], tick, env)
-            bus.publish(keys.tx(robot_node(j)), outbox(k, robot_node(j), "sense", packets))
-        up = channel.route_up(_outboxes(bus, keys), tick, env)
-        _deliver(bus, keys, up)
-        b, estimate, downlink = base.step(b, k, _inbox(bus, keys, BASE), env)
-        bus.publish(keys.estimate, estimate)
-        if b.published is not None:
-            bus.publish(keys.map, b.published)
-        bus.publish(keys.tx(BASE), outbox(k, BASE, "fuse", downlink))
-        _deliver(bus, keys, channel.route_down(_outboxes(bus, keys), tick, env, up.held))
-        reports = {}
-        for j in tick.robots:
-            robots[j], reports[j] = robot.act(robots[j], tick, _inbox(bus, keys, robot_node(j)), env)
-            bus.publish(keys.report(j), reports[j])
-        w = world.advance(w, reports, env)
+        tick: Tick | None = None
+        for phase, per_robot in plan:
+            nodes = [robot_node(j) for j in tick.robots] if per_robot and tick is not None else [phase.role]
+            for node in nodes:
+                inputs = [] if phase.waits is None else [msg for _, msg in bus.take(inlet[(phase.name, node)])]
+                state[node], outputs = phase.run(StepContext(env, keys, node, k, tick), state[node], inputs)
+                for key, msg in outputs:
+                    bus.publish(key, msg)
+                    if isinstance(msg, Tick):
+                        tick = msg
     bus.publish(keys.event(WORLD), world.run_complete(env))  # as the world process does: the run ends at K·dt
     return builder.finish()
-
-
-def _outboxes(bus: MemoryBus, keys: Keys) -> list[Outbox]:
-    return [msg for _, msg in bus.take(keys.tx_all) if isinstance(msg, Outbox)]
-
-
-def _deliver(bus: MemoryBus, keys: Keys, routed: channel.Routed) -> None:
-    for dst, inbox in routed.inboxes.items():
-        bus.publish(keys.rx(dst), inbox)
-    bus.publish(keys.links, routed.decisions)
-
-
-def _inbox(bus: MemoryBus, keys: Keys, node: str):
-    return [p for _, msg in bus.take(keys.rx(node)) if isinstance(msg, Inbox) for p in channel.inbox_packets(msg, node)]

@@ -150,6 +150,14 @@ def _instance(spec: KeySpec, which: str, name: str) -> str:
     return f"{spec.head}/{chunk}"
 
 
+def reading(pattern: str, role: str, name: str) -> str:
+    """The key (relative pattern) through which a node of ``role`` named ``name`` reads the family ``pattern``
+    (``tx/<src>`` → ``tx/*`` for the proxy; ``rx/<dst>`` → ``rx/3`` for robot 3)."""
+    spec = next(s for s in KEYS if s.pattern == pattern)
+    reader = next(r for r in spec.readers if r.role == role)
+    return _instance(spec, reader.which, name)
+
+
 def subscriptions(role: str, name: str) -> list[str]:
     """The message keys (relative patterns) a node of ``role`` named ``name`` subscribes to."""
     return [

@@ -17,6 +17,19 @@ SUPERVISOR = "supervisor"
 ROBOT = "robot"
 BROADCAST = "all"
 ROLES = (WORLD, CHANNEL, BASE, ROBOT, RECORDER, SUPERVISOR)
+
+# The phases of a step, in the order they run (their rows, with role, step function, inputs, outputs and real-time
+# share, are the table of :mod:`commnav_swarm.phases`). Their names are protocol: an Outbox names the phase that
+# sent it, an Inbox and a LinkBatch the phase that routed it.
+TICK = "tick"
+SENSE = "sense"
+ROUTE_UP = "route_up"
+FUSE = "fuse"
+ROUTE_DOWN = "route_down"
+ACT = "act"
+ADVANCE = "advance"
+ROUTE_NOW = "realtime"
+"""What the real-time clock's channel routes instead of its two phases: each outbox on arrival."""
 DEFAULT_SWARM = "default"
 """The swarm name of ``commnav node`` (and docker compose) unless ``--swarm`` says otherwise; ``commnav up`` names
 each run's swarm anew instead (:func:`fresh_swarm_name`)."""

@@ -20,6 +20,7 @@ import numpy as np
 
 from commnav_swarm.environment import Environment
 from commnav_swarm.keys import BASE, BROADCAST, CHANNEL, node_robot, robot_node
+from commnav_swarm.protocol.names import ROUTE_DOWN, ROUTE_NOW, ROUTE_UP
 from commnav_swarm.messages import Addressed, Inbox, LinkBatch, LinkDecision, Measurement, Outbox, Tick
 from commnav_swarm.model import comm_noise
 from commnav_swarm.packet import Packet, node_code
@@ -104,8 +105,8 @@ def route_up(outboxes: list[Outbox], tick: Tick, env: Environment) -> Routed:
             item = received(p, d, env)
             (to_base.append(item) if p.dst == BASE else held.setdefault(p.dst, []).append(item))
     k = tick.step
-    inbox = Inbox(step=k, sender=CHANNEL, phase="route_up", packets=tuple(to_base))
-    return Routed(_batch(k, "route_up", decisions), {BASE: inbox}, held, unroutable)
+    inbox = Inbox(step=k, sender=CHANNEL, phase=ROUTE_UP, packets=tuple(to_base))
+    return Routed(_batch(k, ROUTE_UP, decisions), {BASE: inbox}, held, unroutable)
 
 
 def route_down(outboxes: list[Outbox], tick: Tick, env: Environment, held: dict[str, list[Addressed]]) -> Routed:
@@ -117,9 +118,9 @@ def route_down(outboxes: list[Outbox], tick: Tick, env: Environment, held: dict[
             box[p.dst].append(received(p, d, env))
     k = tick.step
     inboxes = {
-        dst: Inbox(step=k, sender=CHANNEL, phase="route_down", packets=tuple(items)) for dst, items in box.items()
+        dst: Inbox(step=k, sender=CHANNEL, phase=ROUTE_DOWN, packets=tuple(items)) for dst, items in box.items()
     }
-    return Routed(_batch(k, "route_down", decisions), inboxes, {}, unroutable)
+    return Routed(_batch(k, ROUTE_DOWN, decisions), inboxes, {}, unroutable)
 
 
 def route_now(outbox: Outbox, tick: Tick, env: Environment) -> Routed:
@@ -130,8 +131,8 @@ def route_now(outbox: Outbox, tick: Tick, env: Environment) -> Routed:
         if d.delivered:
             box.setdefault(p.dst, []).append(received(p, d, env))
     k = tick.step
-    inboxes = {dst: Inbox(step=k, sender=CHANNEL, phase="realtime", packets=tuple(items)) for dst, items in box.items()}
-    return Routed(_batch(k, "realtime", decisions), inboxes, {}, unroutable)
+    inboxes = {dst: Inbox(step=k, sender=CHANNEL, phase=ROUTE_NOW, packets=tuple(items)) for dst, items in box.items()}
+    return Routed(_batch(k, ROUTE_NOW, decisions), inboxes, {}, unroutable)
 
 
 def received(p: Packet, d: LinkDecision, env: Environment) -> Addressed:

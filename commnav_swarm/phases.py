@@ -1,0 +1,222 @@
+"""One step of a run, written once as data: the phase table and the role table.
+
+:data:`PHASES` lists the phases of a step in the order they run. Each row names the role that runs it, its pure step
+function (an adapter over :mod:`commnav_swarm.roles`), the key family it waits for and the phase that publishes
+those keys (whose role says who must have sent them), the key families it publishes, and its share of the step
+period under the real-time clock. :data:`ROLES` lists the processes of a swarm: how many of each, in which order the
+supervisor starts them, the options they need, and how each is run.
+
+Everything that schedules a step reads these tables: the in-process simulator (:mod:`commnav_swarm.sim`) is a loop
+over :data:`PHASES`; the node process (:class:`commnav_swarm.nodes.phase_node.PhaseNode`) runs its role's rows with
+a lockstep or real-time clock; ``commnav up`` spawns :data:`ROLES`; ``commnav node ROLE`` accepts their names;
+``docker/compose.yaml`` and the network-namespace deployment are checked against them (tests/test_phases.py).
+Adding a phase is one row of :data:`PHASES` plus its step function; adding a role is one row of :data:`ROLES`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import msgspec
+
+from commnav_swarm.environment import Environment
+from commnav_swarm.keys import BASE, CHANNEL, RECORDER, WORLD, Keys, node_robot, robot_node
+from commnav_swarm.messages import Inbox, Message, NodeEvent, Outbox, RobotReport, Tick
+from commnav_swarm.packet import Packet, outbox
+from commnav_swarm.protocol.names import ACT, ADVANCE, FUSE, ROBOT, ROUTE_DOWN, ROUTE_UP, SENSE, TICK
+from commnav_swarm.roles import base, channel, robot, world
+
+UNROUTABLE = "unroutable"
+"""NodeEvent of the channel proxy: packets to or from a node not in the roster were dropped."""
+
+Output = tuple[str, Message]
+"""One publication of a phase: the full key and the message."""
+
+
+@dataclass(frozen=True, slots=True)
+class StepContext:
+    """What a step function may read besides its role's state and its inputs."""
+
+    env: Environment
+    keys: Keys
+    me: str  # the node running the phase
+    step: int
+    tick: Tick | None  # the step's tick (None for the phase that makes it)
+    late_ok: bool = False  # the clock lets inputs be late (real time): keep and adopt the last known positions
+    wall: tuple[float, float] | None = None  # real time: (wall time of the step's start [s], period [s])
+
+
+StepFn = Callable[[StepContext, Any, list[Message]], tuple[Any, list[Output]]]
+"""``(context, state, inputs) → (state, outputs)``: pure, deterministic, the same in-process and in a node."""
+ArrivalFn = Callable[[StepContext, Message], list[Output]]
+"""Real time: handle one input the moment it arrives (the proxy routes each outbox at once)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Phase:
+    """One phase of a step."""
+
+    name: str
+    role: str
+    run: StepFn
+    waits: str | None  # key family (a pattern of the protocol's key table) of its inputs; None: none beyond the tick
+    after: str | None  # the phase that publishes those inputs (its role is who must have sent them)
+    publishes: tuple[str, ...]  # key families
+    share: float  # real time: the fraction of the step period at which the phase runs
+    on_arrival: ArrivalFn | None = None  # real time: each input handled on arrival instead of at ``share``
+
+    def inputs_from(self, msg: Message) -> bool:
+        """Is ``msg`` (of this phase's key family) an input of this phase? An outbox names the phase that sent it;
+        every other family has one publishing phase."""
+        return not isinstance(msg, Outbox) or msg.phase == self.after
+
+
+# --- the step functions ----------------------------------------------------------------------------------------
+
+
+def _tick(ctx: StepContext, w: world.WorldState, _inputs: list[Message]) -> tuple[world.WorldState, list[Output]]:
+    tick = world.tick(w, ctx.env)
+    if ctx.wall is not None:
+        tick = msgspec.structs.replace(tick, wall_time_s=ctx.wall[0], period_s=ctx.wall[1])
+    return w, [(ctx.keys.tick, tick)]
+
+
+def _sense(ctx: StepContext, s: robot.RobotState, _inputs: list[Message]) -> tuple[robot.RobotState, list[Output]]:
+    assert ctx.tick is not None
+    if ctx.late_ok:  # the world keeps a robot whose report came late where it last knew it: adopt that position
+        position = dict(zip(ctx.tick.robots, ctx.tick.positions_m, strict=True))[s.robot]
+        s = dataclasses.replace(s, position_m=position)
+    s, packets = robot.sense(s, ctx.tick, ctx.env)
+    return s, [(ctx.keys.tx(ctx.me), outbox(ctx.step, ctx.me, SENSE, packets))]
+
+
+def _routed(ctx: StepContext, routed: channel.Routed) -> list[Output]:
+    """Inboxes first (the receivers wait for them), then the decisions for the log, then any unroutable count."""
+    out: list[Output] = [(ctx.keys.rx(dst), inbox) for dst, inbox in routed.inboxes.items()]
+    out.append((ctx.keys.links, routed.decisions))
+    if routed.unroutable:
+        detail = f"{routed.unroutable} packet(s) to or from a node not in the roster"
+        event = NodeEvent(step=routed.decisions.step, sender=CHANNEL, event=UNROUTABLE, node=CHANNEL, detail=detail)
+        out.append((ctx.keys.event(CHANNEL), event))
+    return out
+
+
+def _route_up(ctx: StepContext, _held: Any, outboxes: list[Message]) -> tuple[Any, list[Output]]:
+    assert ctx.tick is not None
+    up = channel.route_up(outboxes, ctx.tick, ctx.env)  # type: ignore[arg-type]  # the phase's inputs are Outboxes
+    return up.held, _routed(ctx, up)
+
+
+def _route_down(ctx: StepContext, held: Any, outboxes: list[Message]) -> tuple[Any, list[Output]]:
+    assert ctx.tick is not None
+    down = channel.route_down(outboxes, ctx.tick, ctx.env, held or {})  # type: ignore[arg-type]
+    return {}, _routed(ctx, down)
+
+
+def _route_now(ctx: StepContext, box: Message) -> list[Output]:
+    assert ctx.tick is not None and isinstance(box, Outbox)
+    return _routed(ctx, channel.route_now(box, ctx.tick, ctx.env))
+
+
+def _packets(inboxes: list[Message], me: str) -> list[Packet]:
+    return [p for msg in inboxes if isinstance(msg, Inbox) for p in channel.inbox_packets(msg, me)]
+
+
+def _fuse(ctx: StepContext, b: base.BaseState, inboxes: list[Message]) -> tuple[base.BaseState, list[Output]]:
+    b, estimate, downlink = base.step(b, ctx.step, _packets(inboxes, ctx.me), ctx.env)
+    out: list[Output] = [(ctx.keys.tx(BASE), outbox(ctx.step, BASE, FUSE, downlink)), (ctx.keys.estimate, estimate)]
+    if b.published is not None:  # the outbox first: the proxy waits for it
+        out.append((ctx.keys.map, b.published))
+    return b, out
+
+
+def _act(ctx: StepContext, s: robot.RobotState, inboxes: list[Message]) -> tuple[robot.RobotState, list[Output]]:
+    assert ctx.tick is not None
+    s, report = robot.act(s, ctx.tick, _packets(inboxes, ctx.me), ctx.env)
+    return s, [(ctx.keys.report(s.robot), report)]
+
+
+def _advance(ctx: StepContext, w: world.WorldState, reports: list[Message]) -> tuple[world.WorldState, list[Output]]:
+    by_robot = {r.robot: r for r in reports if isinstance(r, RobotReport)}
+    return world.advance(w, by_robot, ctx.env, keep_missing=ctx.late_ok), []
+
+
+# --- the tables ------------------------------------------------------------------------------------------------
+
+PHASES: tuple[Phase, ...] = (
+    Phase(TICK, WORLD, _tick, None, None, ("tick",), 0.0),
+    Phase(SENSE, ROBOT, _sense, None, None, ("tx/<src>",), 0.0),
+    Phase(ROUTE_UP, CHANNEL, _route_up, "tx/<src>", SENSE, ("rx/<dst>", "links"), 1.0, _route_now),
+    Phase(FUSE, BASE, _fuse, "rx/<dst>", ROUTE_UP, ("tx/<src>", "estimate", "map"), 0.4),
+    Phase(ROUTE_DOWN, CHANNEL, _route_down, "tx/<src>", FUSE, ("rx/<dst>", "links"), 1.0, _route_now),
+    Phase(ACT, ROBOT, _act, "rx/<dst>", ROUTE_DOWN, ("report/<robot>",), 0.8),
+    Phase(ADVANCE, WORLD, _advance, "report/<robot>", ACT, (), 1.0),
+)  # fmt: skip
+"""The phases of a step, in the order they run: name, role, step function, inputs (key family, publishing phase),
+outputs, real-time share of the period, and (real time) what is done with each input on arrival instead."""
+
+PHASE = {p.name: p for p in PHASES}
+
+
+def phases_of(role: str) -> tuple[Phase, ...]:
+    """The rows of ``role``, in step order."""
+    return tuple(p for p in PHASES if p.role == role)
+
+
+def phase_of(name: str) -> Phase:
+    return PHASE[name]
+
+
+@dataclass(frozen=True, slots=True)
+class Role:
+    """One kind of process of a swarm."""
+
+    name: str
+    start: Callable[[Environment, str], Any] | None  # the role's state before step 0, for node ``name``; None: none
+    per_robot: bool = False  # one process per robot of the scenario (named by the robot's index)
+    requires: tuple[str, ...] = ()  # nodes it waits for before step 0 (``--require``)
+    records: bool = False  # it writes the recording (``--record``)
+    entry: str = "commnav_swarm.nodes.phase_node:main"  # ``module:function(opts, role)`` that runs the process
+
+    def nodes(self, robots: int) -> list[str]:
+        """The node names of this role in a swarm of ``robots`` robots."""
+        return [robot_node(j) for j in range(robots)] if self.per_robot else [self.name]
+
+    @property
+    def phases(self) -> tuple[Phase, ...]:
+        return phases_of(self.name)
+
+
+def _robot_start(env: Environment, me: str) -> robot.RobotState:
+    j = node_robot(me)
+    assert j is not None
+    return robot.start(env, j)
+
+
+ROLES: tuple[Role, ...] = (
+    Role(RECORDER, None, records=True, entry="commnav_swarm.nodes.recorder_node:main"),
+    Role(CHANNEL, lambda env, _me: {}),
+    Role(BASE, lambda env, _me: base.start(env)),
+    Role(ROBOT, _robot_start, per_robot=True),
+    Role(WORLD, lambda env, _me: world.start(env), requires=(RECORDER,)),
+)
+"""The processes of a swarm, in the order ``commnav up`` starts them (the world, which waits for everyone, last)."""
+
+ROLE = {r.name: r for r in ROLES}
+
+
+def role_names() -> str:
+    """``world, channel, base, robot or recorder``: how help and errors list the roles."""
+    names = [r.name for r in sorted(ROLES, key=lambda r: r.name != WORLD)]  # the world first, as docs list them
+    return ", ".join(names[:-1]) + " or " + names[-1]
+
+
+def senders(phase: Phase, tick: Tick) -> set[str]:
+    """Who must have sent the inputs of ``phase`` in the step of ``tick``: the nodes of the role that runs the
+    phase they come from (robots: those of the tick's roster)."""
+    assert phase.after is not None
+    source = ROLE[PHASE[phase.after].role]
+    return {robot_node(j) for j in tick.robots} if source.per_robot else {source.name}
