@@ -20,10 +20,10 @@ import numpy as np
 
 from commnav_swarm.environment import Environment
 from commnav_swarm.keys import BASE, BROADCAST, CHANNEL, node_robot, robot_node
-from commnav_swarm.protocol.names import ROUTE_DOWN, ROUTE_NOW, ROUTE_UP
 from commnav_swarm.messages import Addressed, Inbox, LinkBatch, LinkDecision, Measurement, Outbox, Tick
 from commnav_swarm.model import comm_noise
 from commnav_swarm.packet import Packet, node_code
+from commnav_swarm.protocol.names import ROUTE_DOWN, ROUTE_NOW, ROUTE_UP
 
 
 @dataclass(frozen=True)
@@ -117,9 +117,7 @@ def route_down(outboxes: list[Outbox], tick: Tick, env: Environment, held: dict[
         if d.delivered and p.dst in box:
             box[p.dst].append(received(p, d, env))
     k = tick.step
-    inboxes = {
-        dst: Inbox(step=k, sender=CHANNEL, phase=ROUTE_DOWN, packets=tuple(items)) for dst, items in box.items()
-    }
+    inboxes = {dst: Inbox(step=k, sender=CHANNEL, phase=ROUTE_DOWN, packets=tuple(items)) for dst, items in box.items()}
     return Routed(_batch(k, ROUTE_DOWN, decisions), inboxes, {}, unroutable)
 
 
