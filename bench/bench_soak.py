@@ -33,7 +33,7 @@ from commnav_swarm import messages as m
 from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions
 from commnav_swarm.messages import ROBOT_LOST
 from commnav_swarm.nodes.recorder_node import PROGRESS
-from commnav_swarm.nodes.world_node import ROBOT_REJOINED
+from commnav_swarm.nodes.roster import ROBOT_REJOINED
 from commnav_swarm.supervisor import free_tcp_port
 from tests.test_recording_validity import validate_every_message
 

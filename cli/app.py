@@ -22,6 +22,7 @@ from commnav_swarm.errors import CommnavError, DataError, RunFailed, RunInterrup
 from commnav_swarm.options import NodeOptions, SwarmOptions, UpOptions, flag_of
 from commnav_swarm.paths import input_file, output_dir, output_file
 from commnav_swarm.presets import DEFAULT_PRESET
+from commnav_swarm.processes import ROLE, role_names
 from commnav_swarm.scenario import MAX_ROBOTS, ScenarioError
 
 app = typer.Typer(
@@ -240,26 +241,19 @@ _PROGRESS = _Progress()
 @options_command(NodeOptions, "node")
 def node(
     opts: NodeOptions,
-    role: Annotated[str, typer.Argument(help="world, channel, base, robot or recorder", envvar="COMMNAV_ROLE")],
+    role: Annotated[str, typer.Argument(help=f"{role_names()}", envvar="COMMNAV_ROLE")],
 ) -> None:
     """Run one role of the swarm in the foreground (what `up`, docker compose and remote hosts run)."""
-    from commnav_swarm.nodes import base_node, channel_node, recorder_node, robot_node, world_node
     from commnav_swarm.nodes.runtime import Stopped
 
-    roles = {
-        "world": world_node.main,
-        "channel": channel_node.main,
-        "base": base_node.main,
-        "recorder": recorder_node.main,
-    }
-    if role not in (*roles, "robot"):
-        fail(f"unknown role {role!r}: expected world, channel, base, robot or recorder")
-    if role == "recorder":
+    if role not in ROLE:
+        fail(f"unknown role {role!r}: expected {role_names()}")
+    if ROLE[role].records:
         if opts.record is None:
-            fail("the recorder needs --record PATH.mcap")
+            fail(f"the {role} needs --record PATH.mcap")
         output_file(opts.record, "--record")
     try:
-        code = robot_node.main(opts, opts.robot_id) if role == "robot" else roles[role](opts)
+        code = ROLE[role].main()(opts, role)
     except Stopped:  # asked to stop before the node was up (e.g. while waiting for the router)
         code = 130
     except ControllerError as exc:  # the node's log always keeps the controller's traceback; its last line is one

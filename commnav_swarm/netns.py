@@ -20,6 +20,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from commnav_swarm.processes import ROLE
+
 PREFIX = "cns"
 SUBNET = "10.213.0"
 
@@ -255,8 +257,9 @@ def deploy(
     try:
         labels = []
         for name in svcs:
-            for i in range(robots if name == "robot" else 1):
-                label = f"{name}{i + 1}" if name == "robot" else name
+            per_robot = name in ROLE and ROLE[name].per_robot  # a service per role of the table, plus the router
+            for i in range(robots if per_robot else 1):
+                label = f"{name}{i + 1}" if per_robot else name
                 d.add_host(re.sub(r"[^a-z0-9]", "", label), name)
                 labels.append((re.sub(r"[^a-z0-9]", "", label), name))
         d.write_hosts_files()

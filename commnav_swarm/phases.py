@@ -3,29 +3,30 @@
 :data:`PHASES` lists the phases of a step in the order they run. Each row names the role that runs it, its pure step
 function (an adapter over :mod:`commnav_swarm.roles`), the key family it waits for and the phase that publishes
 those keys (whose role says who must have sent them), the key families it publishes, and its share of the step
-period under the real-time clock. :data:`ROLES` lists the processes of a swarm: how many of each, in which order the
-supervisor starts them, the options they need, and how each is run.
+period under the real-time clock.
 
 Everything that schedules a step reads these tables: the in-process simulator (:mod:`commnav_swarm.sim`) is a loop
 over :data:`PHASES`; the node process (:class:`commnav_swarm.nodes.phase_node.PhaseNode`) runs its role's rows with
-a lockstep or real-time clock; ``commnav up`` spawns :data:`ROLES`; ``commnav node ROLE`` accepts their names;
-``docker/compose.yaml`` and the network-namespace deployment are checked against them (tests/test_phases.py).
-Adding a phase is one row of :data:`PHASES` plus its step function; adding a role is one row of :data:`ROLES`.
+a lockstep or real-time clock. The roles themselves (the processes ``commnav up`` spawns, the names ``commnav node``
+accepts, the services of ``docker/compose.yaml``) are the table of :mod:`commnav_swarm.processes`, which needs no
+model to be read. Adding a phase is one row of :data:`PHASES` plus its step function; adding a role is one row of
+:data:`commnav_swarm.processes.ROLES` (plus its phases' rows, and the function giving its state before step 0).
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
 import msgspec
 
 from commnav_swarm.environment import Environment
-from commnav_swarm.keys import BASE, CHANNEL, RECORDER, WORLD, Keys, node_robot, robot_node
+from commnav_swarm.keys import BASE, CHANNEL, WORLD, Keys, node_robot, robot_node
 from commnav_swarm.messages import Inbox, Message, NodeEvent, Outbox, RobotReport, Tick
 from commnav_swarm.packet import Packet, outbox
+from commnav_swarm.processes import ROLE
 from commnav_swarm.protocol.names import ACT, ADVANCE, FUSE, ROBOT, ROUTE_DOWN, ROUTE_UP, SENSE, TICK
 from commnav_swarm.roles import base, channel, robot, world
 
@@ -170,53 +171,36 @@ def phase_of(name: str) -> Phase:
     return PHASE[name]
 
 
-@dataclass(frozen=True, slots=True)
-class Role:
-    """One kind of process of a swarm."""
-
-    name: str
-    start: Callable[[Environment, str], Any] | None  # the role's state before step 0, for node ``name``; None: none
-    per_robot: bool = False  # one process per robot of the scenario (named by the robot's index)
-    requires: tuple[str, ...] = ()  # nodes it waits for before step 0 (``--require``)
-    records: bool = False  # it writes the recording (``--record``)
-    entry: str = "commnav_swarm.nodes.phase_node:main"  # ``module:function(opts, role)`` that runs the process
-
-    def nodes(self, robots: int) -> list[str]:
-        """The node names of this role in a swarm of ``robots`` robots."""
-        return [robot_node(j) for j in range(robots)] if self.per_robot else [self.name]
-
-    @property
-    def phases(self) -> tuple[Phase, ...]:
-        return phases_of(self.name)
-
-
-def _robot_start(env: Environment, me: str) -> robot.RobotState:
+def start_robot(env: Environment, me: str) -> robot.RobotState:
+    """A robot's state before step 0 (its node name is its index)."""
     j = node_robot(me)
     assert j is not None
     return robot.start(env, j)
 
 
-ROLES: tuple[Role, ...] = (
-    Role(RECORDER, None, records=True, entry="commnav_swarm.nodes.recorder_node:main"),
-    Role(CHANNEL, lambda env, _me: {}),
-    Role(BASE, lambda env, _me: base.start(env)),
-    Role(ROBOT, _robot_start, per_robot=True),
-    Role(WORLD, lambda env, _me: world.start(env), requires=(RECORDER,)),
-)
-"""The processes of a swarm, in the order ``commnav up`` starts them (the world, which waits for everyone, last)."""
-
-ROLE = {r.name: r for r in ROLES}
+def start_world(env: Environment, _me: str) -> world.WorldState:
+    return world.start(env)
 
 
-def role_names() -> str:
-    """``world, channel, base, robot or recorder``: how help and errors list the roles."""
-    names = [r.name for r in sorted(ROLES, key=lambda r: r.name != WORLD)]  # the world first, as docs list them
-    return ", ".join(names[:-1]) + " or " + names[-1]
+def start_base(env: Environment, _me: str) -> base.BaseState:
+    return base.start(env)
 
 
-def senders(phase: Phase, tick: Tick) -> set[str]:
-    """Who must have sent the inputs of ``phase`` in the step of ``tick``: the nodes of the role that runs the
-    phase they come from (robots: those of the tick's roster)."""
+def start_channel(_env: Environment, _me: str) -> dict[str, Any]:
+    return {}  # what the up phase holds for the down phase
+
+
+def senders(phase: Phase, robots: Iterable[int]) -> set[str]:
+    """Who must have sent the inputs of ``phase`` in a step whose roster is ``robots``: the nodes of the role that
+    runs the phase they come from (a role of one node per robot: those of the roster)."""
     assert phase.after is not None
     source = ROLE[PHASE[phase.after].role]
-    return {robot_node(j) for j in tick.robots} if source.per_robot else {source.name}
+    return {robot_node(j) for j in robots} if source.per_robot else {source.name}
+
+
+def wait_factor(role: str) -> float:
+    """Lockstep: how many phase timeouts a node of ``role`` waits — its rank among the roles that wait for inputs,
+    in the order their first such phase runs — so that a node downstream of a silent one gives up after the node
+    upstream of it did, and only the silent node is dropped (channel 1, base 2, robots 3, world 4)."""
+    waiting = list(dict.fromkeys(p.role for p in PHASES if p.waits is not None))
+    return float(waiting.index(role) + 1) if role in waiting else 1.0

@@ -15,7 +15,8 @@ from commnav_swarm.environment import Environment
 from commnav_swarm.history import History, HistoryBuilder
 from commnav_swarm.keys import WORLD, Keys, robot_node
 from commnav_swarm.messages import Tick, encode
-from commnav_swarm.phases import PHASES, ROLE, ROLES, StepContext
+from commnav_swarm.phases import PHASES, StepContext
+from commnav_swarm.processes import ROLE, ROLES
 from commnav_swarm.protocol import keyspace
 from commnav_swarm.roles import world
 from commnav_swarm.scenario import Scenario
@@ -53,7 +54,7 @@ def _run(scenario: Scenario, env: Environment, keys: Keys, bus: MemoryBus, build
                 inlet[(phase.name, node)] = f"{keys.prefix}/{keyspace.reading(phase.waits, phase.role, node)}"
                 bus.subscribe(inlet[(phase.name, node)])
     state: dict[str, Any] = {
-        node: role.start(env, node) for role in ROLES if role.start is not None for node in role.nodes(n)
+        node: role.initial()(env, node) for role in ROLES if role.start is not None for node in role.nodes(n)
     }
     plan = [(phase, ROLE[phase.role].per_robot) for phase in PHASES]
     for k in range(scenario.steps):

@@ -46,18 +46,20 @@ from commnav_swarm.environment import Environment, save_disc
 from commnav_swarm.errors import UsageError
 from commnav_swarm.health import Heartbeat
 from commnav_swarm.history import History, summary
-from commnav_swarm.keys import BASE, CHANNEL, RECORDER, WORLD, Keys, robot_node
+from commnav_swarm.keys import RECORDER, WORLD, Keys, node_robot
 from commnav_swarm.live_view import LiveView, LiveViewUnavailable, require_sdk
 from commnav_swarm.messages import CONTROLLER_FAILED as CONTROLLER_FAILED_EVENT
 from commnav_swarm.messages import ROBOT_LOST, NodeEvent, RejectedMessage, decode
 from commnav_swarm.nodes.recorder_node import PROGRESS, WRITE_FAILED_EXIT, write_failure
 from commnav_swarm.options import NodeOptions, UpOptions, node_argv
 from commnav_swarm.paths import input_file, output_file, write_failed
+from commnav_swarm.processes import ROLES, spawn_order
 from commnav_swarm.protocol.names import DEFAULT_SWARM, fresh_swarm_name
 from commnav_swarm.runs import resolve
 from commnav_swarm.security import check_certs, identity, make_certs, write_profile
 
-CORE_ROLES = (WORLD, CHANNEL, BASE, RECORDER)
+CORE_ROLES = tuple(r.name for r in ROLES if not r.per_robot)
+"""The roles of one node each (world, channel, base, recorder): the run cannot go on without any of them."""
 CONTROLLER_FAILED = ControllerError.exit_code
 STOP_GRACE_S = 4.0
 ROUTER_GONE_S = 5.0
@@ -270,12 +272,17 @@ class Supervisor:
         self.children.append(Child(role, name, process, log_path))
 
     def spawn_all(self, endpoint: str) -> None:
-        self.spawn(RECORDER, RECORDER, endpoint, record=self.record)
-        self.spawn(CHANNEL, CHANNEL, endpoint)
-        self.spawn(BASE, BASE, endpoint)
-        for j in range(len(self.scn.robots)):
-            self.spawn("robot", robot_node(j), endpoint, robot_id=j)
-        self.spawn(WORLD, WORLD, endpoint, require=(RECORDER,))
+        """Every node of the role table (:mod:`commnav_swarm.processes`), in its spawn order."""
+        for role in spawn_order():
+            for name in role.nodes(len(self.scn.robots)):
+                changes: dict[str, Any] = {}
+                if role.records:
+                    changes["record"] = self.record
+                if role.requires:
+                    changes["require"] = role.requires
+                if role.per_robot:
+                    changes["robot_id"] = node_robot(name)
+                self.spawn(role.name, name, endpoint, **changes)
 
     def terminate_all(self) -> None:
         """SIGTERM every live child, wait up to STOP_GRACE_S, then SIGKILL what is left. A node that announced its

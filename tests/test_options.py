@@ -12,7 +12,7 @@ from commnav_cli.app import app
 from typer.testing import CliRunner
 
 from commnav_swarm.errors import UsageError
-from commnav_swarm.nodes import world_node
+from commnav_swarm.nodes import phase_node
 from commnav_swarm.options import NodeOptions, SwarmOptions, UpOptions, cli_fields, node_argv
 
 COMPOSE = Path(__file__).resolve().parents[1] / "docker" / "compose.yaml"
@@ -37,11 +37,12 @@ def parsed(monkeypatch: pytest.MonkeyPatch) -> list[NodeOptions]:
     """The NodeOptions ``commnav node world`` hands to the world node (which is not started)."""
     seen: list[NodeOptions] = []
 
-    def fake_main(opts: NodeOptions) -> int:
+    def fake_main(opts: NodeOptions, role: str) -> int:
+        assert role == "world"
         seen.append(opts)
         return 0
 
-    monkeypatch.setattr(world_node, "main", fake_main)
+    monkeypatch.setattr(phase_node, "main", fake_main)
     return seen
 
 

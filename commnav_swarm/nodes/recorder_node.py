@@ -295,7 +295,8 @@ def _step_of(payload: bytes) -> int | None:
         return None
 
 
-def main(opts: NodeOptions) -> int:
+def main(opts: NodeOptions, role: str = RECORDER) -> int:
+    """``commnav node recorder`` (``role`` as the role table's entry points take it)."""
     node = RecorderNode(opts)
     node.rt.install_signal_handlers(opts.supervisor_pid)
     return node.run()

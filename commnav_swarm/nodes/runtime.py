@@ -4,7 +4,7 @@ Incoming bytes are decoded with the one message type their key carries (:meth:`K
 envelope is checked (:meth:`Keys.envelope_error`: the sender the key names, robot ids in range); anything else —
 malformed bytes, a valid message of the wrong type, an oversize payload, an unknown robot, a forged sender — is
 rejected, counted by reason and logged once per reason, and never reaches the node's logic. Nodes add the step
-check (a step from the past or future) through :meth:`commnav_swarm.nodes.common.NodeLoop.step_ok`.
+check (a step from the past or future) through :meth:`commnav_swarm.nodes.phase_node.PhaseNode.step_ok`.
 Inputs arrive in :class:`~commnav_swarm.bus.zenoh_bus.Inlet` FIFO channels that the main thread drains, decoding
 there; while nothing is waiting it blocks on the inlet it expects next, and a
 :class:`~commnav_swarm.bus.zenoh_bus.Waker` rings that inlet at deadlines, on signals and every second. Liveliness
