@@ -1,16 +1,11 @@
 """The node process of every role that has phases (world, channel, base, robots): its rows of the phase table, run
-with a lockstep or a real-time clock.
+with a clock (:mod:`commnav_swarm.nodes.clocks`: lockstep or real time).
 
 Each step the node runs its role's phases (:func:`commnav_swarm.phases.phases_of`) in order. Before a phase it asks
 its clock whether the phase may run; an input (``tx/*``, ``rx/<me>``, ``report/*``) is filed under the phase that
-reads it (the key family and, for an outbox, the phase that sent it) and the step it belongs to; the phase's pure
-step function gets those inputs and its outputs are published. What differs between the clocks is only when:
-
-- :class:`Lockstep`: a phase runs once the inputs of every live sender of the step are in, within a bounded wait
-  (a phase that gives up records ``phase_timeout``; the world drops the robots that stayed silent). Inputs of a
-  phase that already ran are late and dropped (a ``late`` event); a second input from one sender is a duplicate.
-- :class:`RealTime`: a phase runs at its share of the step period with whatever has arrived; inputs of a step that
-  is over are dropped and their lateness recorded; the proxy routes each outbox on arrival instead of at a phase.
+reads it (by its key family and, for an outbox, the phase that sent it) and the step it belongs to, or handled at
+once, or counted late, as the clock says; the phase's pure step function gets those inputs and its outputs are
+published. A robot runs a step only when the tick's roster lists it; a robot without ``--id`` claims one first.
 
 The world opens each step (its phase publishes the tick); what it does besides — hand out robot ids, keep the
 roster, drop silent robots and readmit restarted ones, report the real-time clock's timing — is its
@@ -31,6 +26,7 @@ from commnav_swarm.control.registry import ControllerError
 from commnav_swarm.errors import UsageError
 from commnav_swarm.keys import WORLD, node_robot, robot_node
 from commnav_swarm.messages import CONTROLLER_FAILED, LATE, RUN_COMPLETE, Message, Outbox, Tick
+from commnav_swarm.nodes.clocks import clock_of
 from commnav_swarm.nodes.common import SETTLE_S, TICK, TICK_WINDOW
 from commnav_swarm.nodes.runtime import Inbound, Liveness, NodeRuntime, Stopped
 from commnav_swarm.options import NodeOptions
@@ -47,101 +43,6 @@ DROPPED_EXIT = 3
 
 class ClaimFailed(RuntimeError):
     """A robot without ``--id`` got no id from the world."""
-
-
-# --- the clocks ------------------------------------------------------------------------------------------------
-
-
-class Lockstep:
-    """A phase runs when the inputs of the step from every live sender are in (bounded wait); deterministic: the
-    processes reproduce the in-process simulator bit for bit."""
-
-    late_ok = False
-
-    def begin(self) -> None:
-        pass
-
-    def wall(self, node: PhaseNode, step: int) -> tuple[float, float] | None:
-        return None
-
-    def runs(self, phase: Phase) -> bool:
-        return True
-
-    def wait(self, node: PhaseNode, phase: Phase, step: int) -> None:
-        if phase.waits is None:
-            return
-        if not node.pump_until(lambda: not node.missing(phase, step), time.monotonic() + node.wait_s):
-            node.timed_out(phase, step)
-
-    def closed(self, node: PhaseNode, phase: Phase, step: int) -> bool:
-        """Is the phase of ``step`` over for inputs?"""
-        return (step, phase.name) in node.ran
-
-    def late(self, node: PhaseNode, phase: Phase, item: Inbound, msg: Message) -> None:
-        node.rt.event(
-            LATE,
-            node.rt.name,
-            f"{type(msg).__name__} of {msg.sender} for step {msg.step} arrived after {phase.name} ran; dropped",
-            step=msg.step,
-        )
-
-    def on_arrival(self, phase: Phase) -> bool:
-        return False
-
-    def one_per_sender(self) -> bool:
-        return True
-
-    def after(self, node: PhaseNode, phase: Phase, step: int) -> None:
-        pass
-
-
-class RealTime:
-    """A phase runs at its share of the step period (the tick's wall clock) with whatever has arrived."""
-
-    late_ok = True
-
-    def __init__(self, period_s: float) -> None:
-        self.period_s = period_s
-        self.t0 = time.time()
-
-    def begin(self) -> None:
-        """The run starts now (the world, once the swarm is up)."""
-        self.t0 = time.time()
-
-    def wall(self, node: PhaseNode, step: int) -> tuple[float, float] | None:
-        """The clock source (the world): step ``step`` starts at ``t0 + step · period``."""
-        return (self.t0 + step * self.period_s, self.period_s)
-
-    def runs(self, phase: Phase) -> bool:
-        return phase.on_arrival is None  # phases handled on arrival have nothing left to do at their share
-
-    def wait(self, node: PhaseNode, phase: Phase, step: int) -> None:
-        end = node.deadline(step, phase.share)
-        node.pump_until(lambda: step + 1 in node.ticks or node.finished, time.monotonic() + max(0.0, end - time.time()))
-
-    def closed(self, node: PhaseNode, phase: Phase, step: int) -> bool:
-        return step < node.step or (step, phase.name) in node.ran
-
-    def late(self, node: PhaseNode, phase: Phase, item: Inbound, msg: Message) -> None:
-        node.note_late(msg.step, phase.share, item.received_s)
-
-    def on_arrival(self, phase: Phase) -> bool:
-        return phase.on_arrival is not None
-
-    def one_per_sender(self) -> bool:
-        return False  # the proxy sends an Inbox per routed outbox
-
-    def after(self, node: PhaseNode, phase: Phase, step: int) -> None:
-        if phase.waits is not None:  # the lateness of its inputs, measured until it ran
-            node.flush_late(step)
-
-
-Clock = Lockstep | RealTime
-
-
-def clock_of(opts: NodeOptions, dt_s: float) -> Clock:
-    """The clock ``--clock`` names (real time at ``--rate``, default one step per ``dt_s``)."""
-    return RealTime(1.0 / opts.rate_hz if opts.rate_hz else dt_s) if opts.realtime else Lockstep()
 
 
 # --- the node --------------------------------------------------------------------------------------------------

@@ -1,0 +1,139 @@
+"""The two clocks a node can run its phases by. A clock decides when a phase may run and what an input that comes
+too late is; the node (:class:`commnav_swarm.nodes.phase_node.PhaseNode`) asks it at the same points of every step
+and never asks which clock it has.
+
+- :class:`Lockstep`: a phase runs once the inputs of every live sender of the step are in, within a bounded wait (a
+  phase that gives up records ``phase_timeout``; the world drops the robots that stayed silent). Inputs of a phase
+  that already ran are late and dropped (a ``late`` event); a second input from one sender is a duplicate.
+- :class:`RealTime`: a phase runs at its share of the step period (the tick's wall clock) with whatever has arrived;
+  inputs of a step that is over are dropped and their lateness recorded; a phase with an arrival function (the
+  proxy's routing) handles each input as it arrives instead.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Protocol
+
+from commnav_swarm.messages import LATE, Message, Tick
+from commnav_swarm.nodes.runtime import Inbound, NodeRuntime
+from commnav_swarm.options import NodeOptions
+from commnav_swarm.phases import Phase
+
+
+class ClockedNode(Protocol):
+    """What a clock reads and calls of its node."""
+
+    rt: NodeRuntime
+    step: int
+    finished: bool
+    ticks: dict[int, Tick]
+    ran: set[tuple[int, str]]
+
+    @property
+    def wait_s(self) -> float: ...
+
+    def pump_until(self, done: Callable[[], bool], deadline: float, expect: str | None = None) -> bool: ...
+
+    def missing(self, phase: Phase, step: int) -> set[str]: ...
+
+    def timed_out(self, phase: Phase, step: int) -> None: ...
+
+    def deadline(self, step: int, share: float) -> float: ...
+
+    def note_late(self, step: int, share: float, received_s: float) -> None: ...
+
+    def flush_late(self, step: int) -> None: ...
+
+
+class Lockstep:
+    """A phase runs when the inputs of the step from every live sender are in (bounded wait); deterministic: the
+    processes reproduce the in-process simulator bit for bit."""
+
+    late_ok = False
+
+    def begin(self) -> None:
+        pass
+
+    def wall(self, node: ClockedNode, step: int) -> tuple[float, float] | None:
+        return None
+
+    def runs(self, phase: Phase) -> bool:
+        return True
+
+    def wait(self, node: ClockedNode, phase: Phase, step: int) -> None:
+        if phase.waits is None:
+            return
+        if not node.pump_until(lambda: not node.missing(phase, step), time.monotonic() + node.wait_s):
+            node.timed_out(phase, step)
+
+    def closed(self, node: ClockedNode, phase: Phase, step: int) -> bool:
+        """Is the phase of ``step`` over for inputs?"""
+        return (step, phase.name) in node.ran
+
+    def late(self, node: ClockedNode, phase: Phase, item: Inbound, msg: Message) -> None:
+        node.rt.event(
+            LATE,
+            node.rt.name,
+            f"{type(msg).__name__} of {msg.sender} for step {msg.step} arrived after {phase.name} ran; dropped",
+            step=msg.step,
+        )
+
+    def on_arrival(self, phase: Phase) -> bool:
+        return False
+
+    def one_per_sender(self) -> bool:
+        return True
+
+    def after(self, node: ClockedNode, phase: Phase, step: int) -> None:
+        pass
+
+
+class RealTime:
+    """A phase runs at its share of the step period (the tick's wall clock) with whatever has arrived."""
+
+    late_ok = True
+
+    def __init__(self, period_s: float) -> None:
+        self.period_s = period_s
+        self.t0 = time.time()
+
+    def begin(self) -> None:
+        """The run starts now (the world, once the swarm is up)."""
+        self.t0 = time.time()
+
+    def wall(self, node: ClockedNode, step: int) -> tuple[float, float] | None:
+        """The clock source (the world): step ``step`` starts at ``t0 + step · period``."""
+        return (self.t0 + step * self.period_s, self.period_s)
+
+    def runs(self, phase: Phase) -> bool:
+        return phase.on_arrival is None  # phases handled on arrival have nothing left to do at their share
+
+    def wait(self, node: ClockedNode, phase: Phase, step: int) -> None:
+        end = node.deadline(step, phase.share)
+        node.pump_until(lambda: step + 1 in node.ticks or node.finished, time.monotonic() + max(0.0, end - time.time()))
+
+    def closed(self, node: ClockedNode, phase: Phase, step: int) -> bool:
+        return step < node.step or (step, phase.name) in node.ran
+
+    def late(self, node: ClockedNode, phase: Phase, item: Inbound, msg: Message) -> None:
+        node.note_late(msg.step, phase.share, item.received_s)
+
+    def on_arrival(self, phase: Phase) -> bool:
+        return phase.on_arrival is not None
+
+    def one_per_sender(self) -> bool:
+        return False  # the proxy sends an Inbox per routed outbox
+
+    def after(self, node: ClockedNode, phase: Phase, step: int) -> None:
+        if phase.waits is not None:  # the lateness of its inputs, measured until it ran
+            node.flush_late(step)
+
+
+Clock = Lockstep | RealTime
+
+
+def clock_of(opts: NodeOptions, dt_s: float) -> Clock:
+    """The clock ``--clock`` names (real time at ``--rate``, default one step per ``dt_s``)."""
+    return RealTime(1.0 / opts.rate_hz if opts.rate_hz else dt_s) if opts.realtime else Lockstep()
