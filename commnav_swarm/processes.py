@@ -13,12 +13,9 @@ from __future__ import annotations
 import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from commnav_swarm.protocol.names import BASE, CHANNEL, RECORDER, ROBOT, WORLD, robot_node
-
-if TYPE_CHECKING:
-    from commnav_swarm.phases import Phase
 
 PHASE_NODE = "commnav_swarm.nodes.phase_node:main"
 """The node that runs a role's rows of the phase table (every role with phases)."""
@@ -53,12 +50,6 @@ class Role:
     def nodes(self, robots: int) -> list[str]:
         """The node names of this role in a swarm of ``robots`` robots."""
         return [robot_node(j) for j in range(robots)] if self.per_robot else [self.name]
-
-    @property
-    def phases(self) -> tuple[Phase, ...]:
-        from commnav_swarm.phases import phases_of
-
-        return phases_of(self.name)
 
 
 ROLES: tuple[Role, ...] = (

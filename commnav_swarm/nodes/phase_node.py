@@ -28,9 +28,10 @@ from commnav_swarm.keys import WORLD, node_robot, robot_node
 from commnav_swarm.messages import CONTROLLER_FAILED, LATE, RUN_COMPLETE, Message, Outbox, Tick
 from commnav_swarm.nodes.clocks import clock_of
 from commnav_swarm.nodes.common import SETTLE_S, TICK, TICK_WINDOW
+from commnav_swarm.nodes.roster import Roster
 from commnav_swarm.nodes.runtime import Inbound, Liveness, NodeRuntime, Stopped
 from commnav_swarm.options import NodeOptions
-from commnav_swarm.phases import PHASE, Phase, StepContext, senders, wait_factor
+from commnav_swarm.phases import PHASE, Phase, StepContext, phases_of, senders, wait_factor
 from commnav_swarm.processes import ROLE, Role
 from commnav_swarm.protocol import keyspace
 from commnav_swarm.protocol.names import role_of
@@ -64,7 +65,7 @@ class PhaseNode:
             name = "unclaimed" if opts.robot_id is None else robot_node(opts.robot_id)
         self.rt = NodeRuntime(role.name, name, opts.keys, opts.zenoh, robots)
         self.clock = clock_of(opts, self.scn.dt_s)
-        self.phases = role.phases
+        self.phases = phases_of(role.name)
         self.source = any(TICK in p.publishes for p in self.phases)  # this role opens each step (the world)
         self.state: Any = None
         self.ticks: dict[int, Tick] = {}
@@ -78,11 +79,7 @@ class PhaseNode:
         self.gone: set[str] = set()  # nodes whose liveliness token was withdrawn (and has not come back)
         self.last_tick: Tick | None = None
         self.arrived_from: set[str] = set()  # the senders whose inputs the latest phase ran with
-        self.roster = None
-        if self.source:
-            from commnav_swarm.nodes.roster import Roster
-
-            self.roster = Roster(self)
+        self.roster = Roster(self) if self.source else None  # the node that opens each step keeps the roster
 
     @property
     def wait_s(self) -> float:

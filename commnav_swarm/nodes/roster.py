@@ -13,15 +13,39 @@ from __future__ import annotations
 import json
 import threading
 import time
-from typing import TYPE_CHECKING
+from collections.abc import Callable
+from typing import Any, Protocol
 
+from commnav_swarm.environment import Environment
 from commnav_swarm.keys import BASE, CHANNEL, WORLD, node_robot, robot_node
 from commnav_swarm.messages import ROBOT_LOST, TIMING, RobotReport
-from commnav_swarm.nodes.runtime import Inbound, Liveness
+from commnav_swarm.nodes.runtime import Inbound, Liveness, NodeRuntime
+from commnav_swarm.options import NodeOptions
 from commnav_swarm.roles import world
+from commnav_swarm.scenario import Scenario
 
-if TYPE_CHECKING:  # the node owns its roster
-    from commnav_swarm.nodes.phase_node import PhaseNode
+
+class RosterNode(Protocol):
+    """What the roster reads and calls of the node that owns it (:class:`~commnav_swarm.nodes.phase_node.PhaseNode`)."""
+
+    rt: NodeRuntime
+    opts: NodeOptions
+    scn: Scenario
+    env: Environment
+    clock: Any
+    state: Any
+    step: int
+    late: list[float]
+    arrived_from: set[str]
+
+    def pump_until(self, done: Callable[[], bool], deadline: float, expect: str | None = None) -> bool: ...
+
+    def deadline(self, step: int, share: float) -> float: ...
+
+    def run_step(self, step: int) -> None: ...
+
+    def settle(self) -> None: ...
+
 
 ROBOT_REJOINED = "robot_rejoined"
 """NodeEvent of the world: a lost robot is alive again (restarted) and back in the roster from this step."""
@@ -31,7 +55,7 @@ ROBOT_MISSING = "robot_missing"
 class Roster:
     """The world's robots: ids claimed, alive, in the roster, lost and rejoining."""
 
-    def __init__(self, node: PhaseNode) -> None:
+    def __init__(self, node: RosterNode) -> None:
         self.node = node
         self.alive: set[str] = set()
         self.claimed: dict[str, int] = {}  # claim token → robot id
