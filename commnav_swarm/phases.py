@@ -37,9 +37,10 @@ Output = tuple[str, Message]
 """One publication of a phase: the full key and the message."""
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class StepContext:
-    """What a step function may read besides its role's state and its inputs."""
+    """What a step function may read besides its role's state and its inputs (read only; not frozen because a
+    frozen dataclass costs a microsecond more to build, and a step builds one per node and phase)."""
 
     env: Environment
     keys: Keys

@@ -18,6 +18,7 @@ from commnav_swarm.messages import Tick, encode
 from commnav_swarm.phases import PHASES, StepContext
 from commnav_swarm.processes import ROLE, ROLES
 from commnav_swarm.protocol import keyspace
+from commnav_swarm.protocol.names import role_of
 from commnav_swarm.roles import world
 from commnav_swarm.scenario import Scenario
 
@@ -47,26 +48,31 @@ def _run(scenario: Scenario, env: Environment, keys: Keys, bus: MemoryBus, build
     """The step as the phase table writes it: every phase in order, run by every node of its role (the robots of
     the tick's roster), each taking the inputs queued for it and publishing its outputs."""
     n = len(scenario.robots)
-    inlet: dict[tuple[str, str], str] = {}  # (phase, node) → the pattern its inputs are queued on
+    nodes = [node for role in ROLES if role.start is not None for node in role.nodes(n)]
+    state: dict[str, Any] = {node: ROLE[role_of(node)].initial()(env, node) for node in nodes}
+    context = {node: StepContext(env, keys, node, 0, None) for node in nodes}  # one per node, moved on every step
+    plan = []  # per phase: the row, whether it runs per robot, the pattern of each node's inputs, whether it ticks
     for phase in PHASES:
+        inlet = {}
         if phase.waits is not None:
             for node in ROLE[phase.role].nodes(n):
-                inlet[(phase.name, node)] = f"{keys.prefix}/{keyspace.reading(phase.waits, phase.role, node)}"
-                bus.subscribe(inlet[(phase.name, node)])
-    state: dict[str, Any] = {
-        node: role.initial()(env, node) for role in ROLES if role.start is not None for node in role.nodes(n)
-    }
-    plan = [(phase, ROLE[phase.role].per_robot) for phase in PHASES]
+                inlet[node] = f"{keys.prefix}/{keyspace.reading(phase.waits, phase.role, node)}"
+                bus.subscribe(inlet[node])
+        plan.append((phase, ROLE[phase.role].per_robot, inlet, "tick" in phase.publishes))
     for k in range(scenario.steps):
-        tick: Tick | None = None
-        for phase, per_robot in plan:
-            nodes = [robot_node(j) for j in tick.robots] if per_robot and tick is not None else [phase.role]
-            for node in nodes:
-                inputs = [] if phase.waits is None else [msg for _, msg in bus.take(inlet[(phase.name, node)])]
-                state[node], outputs = phase.run(StepContext(env, keys, node, k, tick), state[node], inputs)
+        for ctx in context.values():
+            ctx.step, ctx.tick = k, None
+        robots: list[str] = []
+        for phase, per_robot, inlet, opens in plan:
+            for node in robots if per_robot else (phase.role,):
+                inputs = [msg for _, msg in bus.take(inlet[node])] if inlet else []
+                state[node], outputs = phase.run(context[node], state[node], inputs)
                 for key, msg in outputs:
                     bus.publish(key, msg)
-                    if isinstance(msg, Tick):
-                        tick = msg
+            if opens:  # the phase that publishes the tick opens the step: its roster runs the robots' phases
+                tick = next(msg for _, msg in outputs if isinstance(msg, Tick))
+                robots = [robot_node(j) for j in tick.robots]
+                for ctx in context.values():
+                    ctx.tick = tick
     bus.publish(keys.event(WORLD), world.run_complete(env))  # as the world process does: the run ends at K·dt
     return builder.finish()
