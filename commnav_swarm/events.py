@@ -31,7 +31,7 @@ class EventKind(StrEnum):
     PHASE_TIMEOUT = "phase_timeout"
     UNROUTABLE = "unroutable"
     LATE = "late"
-    OUTBOX_AFTER_ROUTING = "outbox_after_routing"
+    INPUT_AFTER_PHASE = "input_after_phase"
     TIMING = "timing"
     PROGRESS = "progress"
 
@@ -150,14 +150,19 @@ class Late(Detail, frozen=True, kw_only=True):
     """One lateness per late envelope [s]."""
 
 
-class OutboxAfterRouting(Detail, frozen=True, kw_only=True):
-    """Lockstep, the channel proxy: an outbox arrived after its phase was routed, and was dropped."""
+class InputAfterPhase(Detail, frozen=True, kw_only=True):
+    """Lockstep: an input (an outbox at the proxy, an inbox at a robot or the base, a report at the world) arrived
+    after the phase that reads it had run for its step, and was dropped."""
 
-    kind: ClassVar[EventKind] = EventKind.OUTBOX_AFTER_ROUTING
+    kind: ClassVar[EventKind] = EventKind.INPUT_AFTER_PHASE
     sender: str
     """The node that sent it."""
     step: int
     """Its step."""
+    message: str = ""
+    """Its message type (``Outbox``, ``Inbox``, ``RobotReport``)."""
+    phase: str = ""
+    """The phase that had already run (``route_up``, ``act`` …)."""
 
 
 class Timing(Detail, frozen=True, kw_only=True):
@@ -214,7 +219,7 @@ DETAILS: dict[EventKind, type[Detail]] = {
         PhaseTimeout,
         Unroutable,
         Late,
-        OutboxAfterRouting,
+        InputAfterPhase,
         Timing,
         Progress,
     )

@@ -1,4 +1,4 @@
-"""The in-process simulator: the role steps of :mod:`commnav_swarm.roles` over the in-memory bus.
+"""The in-process simulator: the phase table (:mod:`commnav_swarm.phases`) run over the in-memory bus.
 
 Every packet between robots and base goes through the channel role (an Outbox on ``tx/<src>`` → the proxy's
 decisions → an Inbox on ``rx/<dst>``), exactly as between the Zenoh processes, and the history is assembled from
@@ -8,14 +8,18 @@ what was published. Deterministic: same scenario and seed, same history.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from commnav_swarm.bus.memory import MemoryBus
 from commnav_swarm.environment import Environment
 from commnav_swarm.history import History, HistoryBuilder
-from commnav_swarm.keys import BASE, WORLD, Keys, robot_node
-from commnav_swarm.messages import Inbox, Outbox, encode
-from commnav_swarm.packet import outbox
-from commnav_swarm.roles import base, channel, robot, world
+from commnav_swarm.keys import WORLD, Keys, robot_node
+from commnav_swarm.messages import Tick, encode
+from commnav_swarm.phases import PHASES, StepContext
+from commnav_swarm.processes import ROLE, ROLES
+from commnav_swarm.protocol import keyspace
+from commnav_swarm.protocol.names import role_of
+from commnav_swarm.roles import world
 from commnav_swarm.scenario import Scenario
 
 
@@ -41,46 +45,34 @@ def run(scenario: Scenario, env: Environment | None = None, record: Path | None 
 
 
 def _run(scenario: Scenario, env: Environment, keys: Keys, bus: MemoryBus, builder: HistoryBuilder) -> History:
-    bus.subscribe(keys.tx_all)
+    """The step as the phase table writes it: every phase in order, run by every node of its role (the robots of
+    the tick's roster), each taking the inputs queued for it and publishing its outputs."""
     n = len(scenario.robots)
-    for node in (BASE, *(robot_node(j) for j in range(n))):
-        bus.subscribe(keys.rx(node))
-
-    w = world.start(env)
-    robots = {j: robot.start(env, j) for j in range(n)}
-    b = base.start(env)
+    nodes = [node for role in ROLES if role.start is not None for node in role.nodes(n)]
+    state: dict[str, Any] = {node: ROLE[role_of(node)].initial()(env, node) for node in nodes}
+    context = {node: StepContext(env, keys, node, 0, None) for node in nodes}  # one per node, moved on every step
+    plan = []  # per phase: the row, whether it runs per robot, the pattern of each node's inputs, whether it ticks
+    for phase in PHASES:
+        inlet = {}
+        if phase.waits is not None:
+            for node in ROLE[phase.role].nodes(n):
+                inlet[node] = f"{keys.prefix}/{keyspace.reading(phase.waits, phase.role, node)}"
+                bus.subscribe(inlet[node])
+        plan.append((phase, ROLE[phase.role].per_robot, inlet, "tick" in phase.publishes))
     for k in range(scenario.steps):
-        tick = world.tick(w, env)
-        bus.publish(keys.tick, tick)
-        for j in tick.robots:
-            robots[j], packets = robot.sense(robots[j], tick, env)
-            bus.publish(keys.tx(robot_node(j)), outbox(k, robot_node(j), "sense", packets))
-        up = channel.route_up(_outboxes(bus, keys), tick, env)
-        _deliver(bus, keys, up)
-        b, estimate, downlink = base.step(b, k, _inbox(bus, keys, BASE), env)
-        bus.publish(keys.estimate, estimate)
-        if b.published is not None:
-            bus.publish(keys.map, b.published)
-        bus.publish(keys.tx(BASE), outbox(k, BASE, "fuse", downlink))
-        _deliver(bus, keys, channel.route_down(_outboxes(bus, keys), tick, env, up.held))
-        reports = {}
-        for j in tick.robots:
-            robots[j], reports[j] = robot.act(robots[j], tick, _inbox(bus, keys, robot_node(j)), env)
-            bus.publish(keys.report(j), reports[j])
-        w = world.advance(w, reports, env)
+        for ctx in context.values():
+            ctx.step, ctx.tick = k, None
+        robots: list[str] = []
+        for phase, per_robot, inlet, opens in plan:
+            for node in robots if per_robot else (phase.role,):
+                inputs = [msg for _, msg in bus.take(inlet[node])] if inlet else []
+                state[node], outputs = phase.run(context[node], state[node], inputs)
+                for key, msg in outputs:
+                    bus.publish(key, msg)
+            if opens:  # the phase that publishes the tick opens the step: its roster runs the robots' phases
+                tick = next(msg for _, msg in outputs if isinstance(msg, Tick))
+                robots = [robot_node(j) for j in tick.robots]
+                for ctx in context.values():
+                    ctx.tick = tick
     bus.publish(keys.event(WORLD), world.run_complete(env))  # as the world process does: the run ends at K·dt
     return builder.finish()
-
-
-def _outboxes(bus: MemoryBus, keys: Keys) -> list[Outbox]:
-    return [msg for _, msg in bus.take(keys.tx_all) if isinstance(msg, Outbox)]
-
-
-def _deliver(bus: MemoryBus, keys: Keys, routed: channel.Routed) -> None:
-    for dst, inbox in routed.inboxes.items():
-        bus.publish(keys.rx(dst), inbox)
-    bus.publish(keys.links, routed.decisions)
-
-
-def _inbox(bus: MemoryBus, keys: Keys, node: str):
-    return [p for _, msg in bus.take(keys.rx(node)) if isinstance(msg, Inbox) for p in channel.inbox_packets(msg, node)]

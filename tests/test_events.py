@@ -30,7 +30,7 @@ SAMPLES: list[events.Detail] = [
     events.PhaseTimeout(waiting_for="routing route_up"),
     events.Unroutable(packets=3),
     events.Late(step=4, lateness_s=[0.01, 0.2]),
-    events.OutboxAfterRouting(sender="2", step=5),
+    events.InputAfterPhase(sender="2", step=5, message="Outbox", phase="route_up"),
     events.Timing(step=4, reports_on_time=3, reports_missing=1, late_reports_s=[0.3], tick_lag_s=0.001),
     events.Progress(step=3, t_s=0.3, robots_alive=4, mean_sweet_spot_error_m=1.0, max_sweet_spot_error_m=2.0),
 ]
