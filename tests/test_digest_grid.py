@@ -18,7 +18,7 @@ GRID = json.loads((Path(__file__).parent / "data" / "digest_grid.json").read_tex
 def test_the_digest_of_each_grid_point_is_unchanged(point: str) -> None:
     preset, mode, seed = point.split("/")
     run = simulate(preset, seed=int(seed), steps=GRID["steps"], mode=mode)
-    assert run.summary["history_sha256"] == GRID["digests"][point]
+    assert run.summary.history_sha256 == GRID["digests"][point]
 
 
 def test_the_grid_tells_its_points_apart() -> None:

@@ -23,7 +23,7 @@ OUT = Path(__file__).with_name("digest_grid.json")
 def grid() -> dict[str, str]:
     """``"preset/mode/seed"`` → history_sha256 of that run of :data:`STEPS` steps."""
     return {
-        f"{p}/{m}/{s}": simulate(p, seed=s, steps=STEPS, mode=m).summary["history_sha256"]
+        f"{p}/{m}/{s}": simulate(p, seed=s, steps=STEPS, mode=m).summary.history_sha256
         for p in PRESETS
         for m in MODES
         for s in SEEDS
