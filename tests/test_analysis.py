@@ -269,8 +269,10 @@ def test_paper_judges_every_claim_on_paired_seeds_at_both_operating_points(tmp_p
     assert len(awareness) == 1 and awareness[0]["claim"].startswith("beyond the paper")
     swept = read_csv(tmp_path / "ext_awareness.csv")
     assert {r["controller"] for r in swept} == set(paper.AWARENESS_CONTROLLERS)
-    arms = {(r["seed"], r["channel.gamma0_db"], r["channel.rician_k"], r["controller"]) for r in swept}
-    assert len(arms) == 2 * len(paper.AWARENESS_CONTROLLERS) * len(paper.AWARENESS_K) * len(paper.AWARENESS_GAMMA0_DB)
+    swept_keys = ("seed", "target.trajectory.speed_m_s", "channel.gamma0_db", "channel.rician_k", "controller")
+    arms = {tuple(r[k] for k in swept_keys) for r in swept}
+    per_seed = len(paper.AWARENESS_SPEEDS_M_S) * len(paper.AWARENESS_GAMMA0_DB) * len(paper.AWARENESS_K)
+    assert len(arms) == 2 * per_seed * len(paper.AWARENESS_CONTROLLERS)
     for name in ("ext_learning.png", "ext_learning_constrained.png", "ext_awareness.png", "fig6_constrained.png"):
         assert (tmp_path / name).stat().st_size > 0
     fig8 = [c for c in found if c["figure"] == "8"]

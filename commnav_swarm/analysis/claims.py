@@ -354,8 +354,8 @@ AWARE, UNAWARE = "paper-nf", "nf-no-comm"
 
 
 def awareness_claim(by_k: dict[str, dict[str, dict[str, Summaries]]]) -> dict[str, Any]:
-    """Beyond the paper (module docstring): ``by_k`` is K → sweep point (e.g. a γ0) → controller → runs. Judged at
-    the point whose :data:`AWARE` runs settled with the smallest mean margin, under each K."""
+    """Beyond the paper (module docstring): ``by_k`` is K → sweep point (a geometry and a γ0) → controller → runs.
+    Judged at the point whose :data:`AWARE` runs settled with the smallest mean margin, under each K."""
     parts: list[bool] = []
     measured: dict[str, Any] = {}
     decided: list[str] = []

@@ -77,8 +77,14 @@ TITLES = {
 }
 AWARENESS_PRESET = RECEDING_PRESETS[0]
 """The "where communication-awareness pays" figure: the centralized constrained geometry whose target recedes."""
-AWARENESS_GAMMA0_DB = ("74", "78", "82", "86")
-"""``channel.gamma0_db`` of that figure: the preset's 74 dB (settled ~6 dB above γ_t) up to a fig4-like margin."""
+AWARENESS_SPEEDS_M_S = ("0.1", "0.2", "0.3")
+"""``target.trajectory.speed_m_s`` of that figure (the geometry swept): at the preset's 0.1 m/s the ring stays in
+the safe disc; at 0.2 and 0.3 m/s the target walks 15 and 22 m out in the run's 75 s and its ring leaves the disc
+(``navigation.partial_ring_ok``), so tracking it means leaving the region the base can reach."""
+AWARENESS_WAYPOINT_M = "[[20.0, 13.5]]"
+"""Where the receding target walks to: along the base–target line, far enough for 0.3 m/s × 75 s."""
+AWARENESS_GAMMA0_DB = ("74", "86")
+"""``channel.gamma0_db`` of that figure: the preset's 74 dB (settling ~6 dB above γ_t) and a fig4-like margin."""
 AWARENESS_K = ("0", "2")
 AWARENESS_CONTROLLERS = (claims.AWARE, claims.UNAWARE, "cbf-connectivity")
 
@@ -266,27 +272,33 @@ def learning_extension(
 
 def awareness_extension(out: Path, runs: int, experiment: Experiment) -> dict[str, Any]:
     """Beyond the paper: where communication-awareness pays (``ext_awareness.png``/``.csv`` and one claim).
-    :data:`AWARENESS_PRESET` with γ0 swept over :data:`AWARENESS_GAMMA0_DB` (the settled margin grows ~1 dB per
-    dB of γ0), under ``sum_of_sinusoids`` at each K of :data:`AWARENESS_K`, for each controller of
-    :data:`AWARENESS_CONTROLLERS`, on the paired seeds. A ``--set controller=…`` of the user does not apply here:
-    the experiment is the comparison of these three."""
+    :data:`AWARENESS_PRESET` with its target's speed swept over :data:`AWARENESS_SPEEDS_M_S` (the geometry: a ring
+    inside the safe disc, then leaving it) and γ0 over :data:`AWARENESS_GAMMA0_DB` (the margin), under
+    ``sum_of_sinusoids`` at each K of :data:`AWARENESS_K`, for each controller of :data:`AWARENESS_CONTROLLERS`, on
+    the paired seeds. A ``--set controller=…`` of the user does not apply here: the experiment is the comparison of
+    these three."""
     vary = (
+        ("target.trajectory.speed_m_s", AWARENESS_SPEEDS_M_S),
         ("channel.gamma0_db", AWARENESS_GAMMA0_DB),
         ("channel.rician_k", AWARENESS_K),
         ("controller", AWARENESS_CONTROLLERS),
     )
-    outcome = experiment("ext_awareness", AWARENESS_PRESET, vary, ("channel.multipath=sum_of_sinusoids",))
+    fixed = (
+        "channel.multipath=sum_of_sinusoids",
+        f"target.trajectory.waypoints_m={AWARENESS_WAYPOINT_M}",
+        "navigation.partial_ring_ok=true",
+    )
+    outcome = experiment("ext_awareness", AWARENESS_PRESET, vary, fixed)
     if outcome.failures:
         raise RuntimeError(f"ext_awareness: {len(outcome.failures)} runs failed, e.g. {outcome.failures[0]['error']}")
-    by_k: dict[str, dict[str, dict[str, claims.Summaries]]] = {
-        k: {g: {c: [] for c in AWARENESS_CONTROLLERS} for g in AWARENESS_GAMMA0_DB} for k in AWARENESS_K
-    }
+    by_k: dict[str, dict[str, dict[str, claims.Summaries]]] = {k: {} for k in AWARENESS_K}
     for p, s in outcome.summaries:
         v = dict(p.values)
-        by_k[v["channel.rician_k"]][v["channel.gamma0_db"]][v["controller"]].append(s)
+        point = f"{v['target.trajectory.speed_m_s']} m/s, γ0 {v['channel.gamma0_db']} dB"
+        by_k[v["channel.rician_k"]].setdefault(point, {c: [] for c in AWARENESS_CONTROLLERS})[v["controller"]].append(s)
     claim = claims.awareness_claim(by_k)
     claim["preset"] = AWARENESS_PRESET
-    claim["swept"] = "channel.gamma0_db"
+    claim["swept"] = ["target.trajectory.speed_m_s", "channel.gamma0_db"]
     every = [s for _, s in outcome.summaries]
     claim["margin_db"] = stats.interval([claims.margin(s) for s in every])
     claim["operating_point"] = "swept"
@@ -297,7 +309,7 @@ def awareness_extension(out: Path, runs: int, experiment: Experiment) -> dict[st
 
 def awareness_figure(by_k: dict[str, dict[str, dict[str, claims.Summaries]]], runs: int):
     """Per K (rows): mean connected fraction and time-averaged sweet-spot error against each controller's own
-    settled margin (mean over the runs of a γ0), with 95 % intervals on both axes."""
+    settled margin (mean over the runs of a sweep point), with 95 % intervals on both axes; one marker per point."""
     fig, axes = report.subplots(len(by_k), 2, figsize=(12, 4.2 * len(by_k)), squeeze=False, constrained_layout=True)
     panels = (("time connected (%)", lambda s: 100 * claims.connected(s)), ("sweet-spot error (m)", claims.avg_error))
     for row, (k, by_point) in enumerate(by_k.items()):
@@ -307,14 +319,15 @@ def awareness_figure(by_k: dict[str, dict[str, dict[str, claims.Summaries]]], ru
                 xs = [mean_ci95([claims.margin(s) for s in by_point[g][controller]]) for g in by_point]
                 ys = [mean_ci95([metric(s) for s in by_point[g][controller]]) for g in by_point]
                 ax.errorbar([m for m, _ in xs], [m for m, _ in ys], xerr=[h for _, h in xs], yerr=[h for _, h in ys],
-                            marker="o", capsize=3, label=controller)  # fmt: skip
+                            marker="o", ls="none", capsize=3, label=controller)  # fmt: skip
             ax.set_xlabel("settled margin over γ_t (dB)")
             ax.set_ylabel(label)
             ax.set_title(f"K = {k}: {label}", fontsize=10)
             ax.grid(alpha=0.3)
             ax.legend(fontsize=7)
     fig.suptitle(
-        f"Beyond the paper: where communication-awareness pays ({AWARENESS_PRESET}, γ0 swept, {runs} paired seeds)"
+        f"Beyond the paper: where communication-awareness pays ({AWARENESS_PRESET}: target speed and γ0 swept, "
+        f"{runs} paired seeds)"
     )
     return fig
 
@@ -499,7 +512,7 @@ def _measured_text(c: dict[str, Any]) -> str:
                 for name in row["connected_fraction"]
             )
             parts.append(
-                f"K = {k}, γ0 = {at['judged_at']} dB (smallest margin): {controllers}; paired {claims.AWARE} − "
+                f"K = {k}, {at['judged_at']} (smallest margin): {controllers}; paired {claims.AWARE} − "
                 f"{claims.UNAWARE}: connected {_number(at['connected_aware_minus_unaware'], ' %', 100, 1)}, error "
                 f"{_number(at['error_aware_minus_unaware_m'], ' m', digits=3)}"
             )
@@ -594,7 +607,8 @@ def _readme(
         "The rows marked *Ext.* are beyond the paper: `ext_learning.png` / `ext_learning.csv` (and `_constrained`) "
         'measure what a map the base learns (site survey, then every packet; `channel.knowledge = "learned"`) buys '
         "against the fixed maps; `ext_awareness.png` / `ext_awareness.csv` put connectivity and tracking error of "
-        f"{', '.join(AWARENESS_CONTROLLERS)} against the settled margin ({AWARENESS_PRESET}, γ0 swept).",
+        f"{', '.join(AWARENESS_CONTROLLERS)} against the settled margin ({AWARENESS_PRESET}: the target's speed — "
+        "its ring inside the safe disc, then leaving it — and γ0 swept).",
         "",
     ]
     return "\n".join(lines)
