@@ -448,8 +448,9 @@ def paper(
     ] = None,
     set_: SetOpt = None,
 ) -> None:
-    """Regenerate the paper's Figs. 3–9 and judge each of its claims on paired seeds (claims.json, README.md). An
-    --out folder of an earlier call is resumed: its finished runs are reused."""
+    """Regenerate the paper's Figs. 3–9 and judge each of its claims on paired seeds at both operating points (the
+    paper's presets, ~17 dB above γ_t, and their constrained siblings, ~6 dB), with two extensions beyond the paper
+    (claims.json, README.md). An --out folder of an earlier call is resumed: its finished runs are reused."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
