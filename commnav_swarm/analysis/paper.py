@@ -587,6 +587,10 @@ def _readme(
         first = next(iter(by_point.values()))
         cells = [f"{_verdict(by_point[p])} ({margin_text(by_point[p])})" if p in by_point else "—" for p in points]
         lines.append(f"| {claim_label(first)} | {first['claim']} | " + " | ".join(cells) + " |")
+    swept = [c for c in found if c["operating_point"] not in points]
+    if swept:
+        lines += ["", "Swept over the margin instead of judged at a point:", ""]
+        lines += [f"* {claim_label(c)}: {c['claim']} — {_verdict(c)} (margins {margin_text(c)})" for c in swept]
     lines += [
         "",
         "## Measured, per operating point",
