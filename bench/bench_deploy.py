@@ -13,7 +13,7 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-from commnav_swarm import netns
+from commnav_swarm.launch import netns
 from commnav_swarm.recording.mcap_log import steps_per_second
 
 ROOT = Path(__file__).resolve().parents[1]

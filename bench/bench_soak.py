@@ -29,10 +29,10 @@ from mcap.reader import make_reader
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the schema check of the tests, not a second one
 
-from commnav_swarm import messages as m
 from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions
-from commnav_swarm.events import EventKind, Progress
-from commnav_swarm.supervisor import free_tcp_port
+from commnav_swarm.launch.supervisor import free_tcp_port
+from commnav_swarm.protocol import messages as m
+from commnav_swarm.protocol.events import EventKind, Progress
 from tests.test_recording_validity import validate_every_message
 
 CLI = [sys.executable, "-m", "commnav_cli.app"]

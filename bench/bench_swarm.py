@@ -28,11 +28,11 @@ import numpy as np
 from mcap.reader import make_reader
 
 from commnav_swarm.bus.zenoh_bus import NODE_RUNTIME_ENV
-from commnav_swarm.messages import encode
+from commnav_swarm.launch.supervisor import free_tcp_port
+from commnav_swarm.protocol.messages import encode
 from commnav_swarm.recording.mcap_log import RECORDER_METADATA, TYPES_BY_SCHEMA, WALLCLOCK_METADATA, steps_per_second
 from commnav_swarm.roles import channel, robot, world
 from commnav_swarm.runs import prepare
-from commnav_swarm.supervisor import free_tcp_port
 
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
 CENTRALIZED_HOPS = 6  # tick → robots → proxy → base → proxy → robots → world (report)

@@ -175,7 +175,7 @@ def sim(
 def up(opts: UpOptions, json_out: JsonOpt = False) -> None:
     """Run the swarm as separate processes over Zenoh, record it to MCAP, print the summary."""
     from commnav_swarm.api import run_swarm
-    from commnav_swarm.supervisor import logs_folder
+    from commnav_swarm.launch.supervisor import logs_folder
 
     try:
         run = run_swarm(opts, on_progress=_PROGRESS, on_notice=lambda text: typer.echo(text, err=True))
@@ -280,7 +280,7 @@ def router(
     """A Zenoh router (a Python session in router mode), for hosts that do not run the official image."""
     import signal as signals
 
-    from commnav_swarm.supervisor import run_router
+    from commnav_swarm.launch.supervisor import run_router
 
     config = renamed(config, old_config, "--config", ZENOH_CONFIG_FLAG)
 
@@ -521,7 +521,13 @@ def secure_config(
     ),
 ) -> None:
     """Write the secure profile: a TLS router with per-node access control, and each node's TLS configuration."""
-    from commnav_swarm.security import check_certs_folder, check_profile, make_certs, profile_files, write_profile
+    from commnav_swarm.launch.security import (
+        check_certs_folder,
+        check_profile,
+        make_certs,
+        profile_files,
+        write_profile,
+    )
 
     certs_dir = renamed(certs_dir, old_certs_dir, "--certs-dir", CERTS_FLAG) or NODE_CERTS
 
@@ -548,7 +554,7 @@ def health(
     max_age: Annotated[float, typer.Option("--max-age", help="Healthy if refreshed within this many seconds.")] = 5.0,
 ) -> None:
     """Exit 0 if the node or router of this container is connected (its heartbeat file is fresh), else 1."""
-    from commnav_swarm.health import healthy
+    from commnav_swarm.nodes.health import healthy
 
     if file is None:
         fail("no heartbeat file: set COMMNAV_HEALTH_FILE or pass --file", code=1)

@@ -22,11 +22,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from commnav_swarm.errors import CommnavError, DataError, UsageError
+from commnav_swarm.launch.run_point import run_swarm
 from commnav_swarm.options import UpOptions
 from commnav_swarm.paths import input_file, output_dir, output_file
 from commnav_swarm.presets import DEFAULT_PRESET
 from commnav_swarm.run import Run
-from commnav_swarm.run_point import run_swarm
 from commnav_swarm.runs import override_items, prepare, read_value, setting_text
 from commnav_swarm.scenario import Mode
 

@@ -14,8 +14,8 @@ it from the scenario (:attr:`Environment.belief`). With ``"learned"`` it changes
   add nothing.
 * Every ``channel.learning.update_every`` steps the base refits (trend, variogram, kriging samples), derives a new
   safe disc from ``mean − z σ > γ_t`` (``z = channel.learning.confidence``) and sends the new map (a
-  :class:`~commnav_swarm.messages.MapEstimate`) to every robot as a downlink packet — the proxy may drop it — and
-  on its ``map`` key for the log.
+  :class:`~commnav_swarm.protocol.messages.MapEstimate`) to every robot as a downlink packet — the proxy may drop
+  it — and on its ``map`` key for the log.
 * **The disc never leaves a robot outside.** A new disc must hold every robot where the base last knew it (and the
   sweet-spot ring around the target's path, as at the start); when the new map admits no such disc — it shrank past
   a robot — the base keeps its disc until one exists. A robot adopts a received map only if its own body lies inside
@@ -33,11 +33,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from commnav_swarm.keys import BASE
-from commnav_swarm.messages import MapEstimate
 from commnav_swarm.model import learning
 from commnav_swarm.model.learning import Covariance, LearnedMap, PathLossFit, SampleBank
 from commnav_swarm.model.workspace import NoSafeDiscError, SafeDisc
+from commnav_swarm.protocol.keys import BASE
+from commnav_swarm.protocol.messages import MapEstimate
 
 if TYPE_CHECKING:
     from commnav_swarm.environment import Environment

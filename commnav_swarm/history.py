@@ -13,10 +13,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from commnav_swarm import events, metrics
+from commnav_swarm import metrics
 from commnav_swarm.environment import Environment
-from commnav_swarm.keys import RECORDER, WORLD
-from commnav_swarm.messages import (
+from commnav_swarm.model.channel import BASE_NODE as BASE_CODE
+from commnav_swarm.protocol import events
+from commnav_swarm.protocol.keys import RECORDER, WORLD
+from commnav_swarm.protocol.messages import (
     Estimate,
     Inbox,
     LinkBatch,
@@ -29,9 +31,7 @@ from commnav_swarm.messages import (
     RobotReport,
     Tick,
 )
-from commnav_swarm.model.channel import BASE_NODE as BASE_CODE
-from commnav_swarm.packet import node_code
-from commnav_swarm.protocol.packets import KINDS, UPLINK_KINDS
+from commnav_swarm.protocol.packets import KINDS, UPLINK_KINDS, node_code
 from commnav_swarm.summary import Final, OperatingPoint, Packets, SafeDisc, Summary, UplinkMargin
 
 

@@ -36,7 +36,7 @@ from commnav_swarm.scenario import Mode  # the type of --mode: its choices are r
 if TYPE_CHECKING:
     from commnav_swarm.bus.zenoh_bus import ZenohOptions
     from commnav_swarm.environment import Environment
-    from commnav_swarm.keys import Keys
+    from commnav_swarm.protocol.keys import Keys
     from commnav_swarm.scenario import Scenario
 
 Clock = Literal["lockstep", "realtime"]
@@ -187,7 +187,7 @@ class UpOptions(SwarmOptions):
         if self.listen:
             parse_endpoint(self.listen, "--listen")
         if self.listen and self.secure:
-            from commnav_swarm.security import check_secure_listen
+            from commnav_swarm.launch.security import check_secure_listen
 
             check_secure_listen(self.listen)
         if self.certs is not None and not self.secure:
@@ -246,7 +246,7 @@ class NodeOptions(SwarmOptions):
 
     @property
     def keys(self) -> Keys:
-        from commnav_swarm.keys import Keys
+        from commnav_swarm.protocol.keys import Keys
 
         return Keys(self.swarm)
 

@@ -22,13 +22,13 @@ from typing import Any
 
 import msgspec
 
-from commnav_swarm import events
 from commnav_swarm.environment import Environment
-from commnav_swarm.keys import BASE, CHANNEL, WORLD, Keys, node_robot, robot_node
-from commnav_swarm.messages import Inbox, Message, NodeEvent, Outbox, RobotReport, Tick
-from commnav_swarm.packet import Packet, outbox
 from commnav_swarm.processes import ROLE
+from commnav_swarm.protocol import events
+from commnav_swarm.protocol.keys import BASE, CHANNEL, WORLD, Keys, node_robot, robot_node
+from commnav_swarm.protocol.messages import Inbox, Message, NodeEvent, Outbox, RobotReport, Tick
 from commnav_swarm.protocol.names import ACT, ADVANCE, FUSE, ROBOT, ROUTE_DOWN, ROUTE_UP, SENSE, TICK
+from commnav_swarm.protocol.packets import Packet, outbox
 from commnav_swarm.roles import base, channel, robot, world
 
 Output = tuple[str, Message]

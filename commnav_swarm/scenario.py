@@ -551,7 +551,7 @@ def json_schema() -> dict[str, Any]:
     nothing is required of the tables it merges into its parent's (a list such as ``robots`` replaces the parent's
     and must be whole). The aliases (``channel.rician_k``) are allowed beside the fields they set. The schema checks
     what one field can; what needs several (bodies that overlap, the safe disc) is checked by :func:`load`."""
-    from commnav_swarm.messages import JSON_SCHEMA_DIALECT
+    from commnav_swarm.protocol.messages import JSON_SCHEMA_DIALECT
 
     defs: dict[str, Any] = msgspec.json.schema(Scenario)["$defs"]
     for alias, targets in ALIASES.items():

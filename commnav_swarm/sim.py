@@ -13,11 +13,11 @@ from typing import Any
 from commnav_swarm.bus.memory import MemoryBus
 from commnav_swarm.environment import Environment
 from commnav_swarm.history import History, HistoryBuilder
-from commnav_swarm.keys import WORLD, Keys, robot_node
-from commnav_swarm.messages import Tick, encode
 from commnav_swarm.phases import PHASES, StepContext
 from commnav_swarm.processes import ROLE, ROLES
 from commnav_swarm.protocol import keyspace
+from commnav_swarm.protocol.keys import WORLD, Keys, robot_node
+from commnav_swarm.protocol.messages import Tick, encode
 from commnav_swarm.protocol.names import role_of
 from commnav_swarm.roles import world
 from commnav_swarm.scenario import Scenario

@@ -1,6 +1,6 @@
-"""Node events (commnav_swarm.events): one table of kinds and detail structs, used by every producer and reader;
-details travel as JSON text, and a detail that is not its kind's (free text of an earlier version, garbage) reads
-as nothing rather than an error."""
+"""Node events (commnav_swarm.protocol.events): one table of kinds and detail structs, used by every producer and
+reader; details travel as JSON text, and a detail that is not its kind's (free text of an earlier version, garbage)
+reads as nothing rather than an error."""
 
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ import pytest
 from mcap.reader import make_reader
 
 import commnav_swarm
-from commnav_swarm import events
-from commnav_swarm.messages import NodeEvent, RejectedMessage, decode, encode
+from commnav_swarm.protocol import events
+from commnav_swarm.protocol.messages import NodeEvent, RejectedMessage, decode, encode
 from commnav_swarm.recording.per_step import METRICS_FIELDS, METRICS_TOPIC
 
 PACKAGE = Path(events.__file__).parent

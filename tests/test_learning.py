@@ -13,12 +13,11 @@ from commnav_swarm import scenario, sim
 from commnav_swarm.belief import MapLearner, holds, learned_belief
 from commnav_swarm.environment import Environment, channel_params
 from commnav_swarm.history import summary
-from commnav_swarm.keys import BASE, robot_node
-from commnav_swarm.messages import Tick
 from commnav_swarm.model import learning
 from commnav_swarm.model.channel import ChannelModel
-from commnav_swarm.packet import Packet
-from commnav_swarm.protocol.packets import KINDS
+from commnav_swarm.protocol.keys import BASE, robot_node
+from commnav_swarm.protocol.messages import Tick
+from commnav_swarm.protocol.packets import KINDS, Packet
 from commnav_swarm.roles import base, channel, robot
 from tests.integration.swarm import commnav
 from tests.test_usage_errors import one_line_error
@@ -164,7 +163,7 @@ def test_map_packets_go_through_the_proxy_and_can_be_dropped() -> None:
 
 
 def _outbox(k: int, packets: list[Packet]):
-    from commnav_swarm.packet import outbox
+    from commnav_swarm.protocol.packets import outbox
 
     return outbox(k, BASE, "fuse", packets)
 

@@ -11,10 +11,10 @@ import pytest
 
 from commnav_swarm import metrics, scenario, sim
 from commnav_swarm.environment import Environment
-from commnav_swarm.events import EventKind
 from commnav_swarm.history import HistoryBuilder, summary
-from commnav_swarm.messages import Inbox, LinkBatch, LinkDecision, NodeEvent, Outbox, RobotReport, Tick
 from commnav_swarm.model.channel import rician_gain
+from commnav_swarm.protocol.events import EventKind
+from commnav_swarm.protocol.messages import Inbox, LinkBatch, LinkDecision, NodeEvent, Outbox, RobotReport, Tick
 from commnav_swarm.runs import prepare
 from commnav_swarm.summary import Packets, Summary
 

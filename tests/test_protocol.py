@@ -7,10 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from commnav_swarm import messages as m
-from commnav_swarm.keys import Keys
+from commnav_swarm.launch.security import access_control
 from commnav_swarm.protocol import KEYS, KINDS, PACKETS, keyspace, readme_table
-from commnav_swarm.security import access_control
+from commnav_swarm.protocol import messages as m
+from commnav_swarm.protocol.keys import Keys
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 KEYS_ = Keys()

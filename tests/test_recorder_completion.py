@@ -11,10 +11,10 @@ import json
 import time
 from pathlib import Path
 
-from commnav_swarm.keys import Keys
-from commnav_swarm.messages import NodeEvent, RobotReport, Tick, encode
 from commnav_swarm.nodes.common import NodeOptions
 from commnav_swarm.nodes.recorder_node import LEFT_GRACE_S, RecorderNode
+from commnav_swarm.protocol.keys import Keys
+from commnav_swarm.protocol.messages import NodeEvent, RobotReport, Tick, encode
 from commnav_swarm.recording.mcap_log import McapLog
 
 KEYS = Keys()

@@ -11,8 +11,8 @@ import pytest
 from mcap.reader import make_reader
 
 from commnav_swarm.history import HistoryBuilder, summary
-from commnav_swarm.keys import Keys
-from commnav_swarm.messages import Message, NodeEvent, Tick, decode, encode
+from commnav_swarm.protocol.keys import Keys
+from commnav_swarm.protocol.messages import Message, NodeEvent, Tick, decode, encode
 from commnav_swarm.recording.mcap_log import REJECTED_TOPIC, TYPES_BY_SCHEMA, McapLog, info
 from tests.conftest import prepared
 from tests.integration.swarm import commnav

@@ -198,8 +198,8 @@ def run_point(point: Point) -> Summary:
     """Run one point (in this process, or as a swarm of processes over Zenoh) and return its summary."""
     overrides = point_overrides(point)
     if point.transport == "zenoh":
+        from commnav_swarm.launch.run_point import run_swarm
         from commnav_swarm.options import UpOptions
-        from commnav_swarm.run_point import run_swarm
 
         with tempfile.TemporaryDirectory() as tmp:  # a run that failed raises RunFailed, kept as this point's error
             opts = UpOptions(

@@ -10,7 +10,7 @@ from collections import defaultdict
 from collections.abc import Callable
 
 from commnav_swarm.bus.keyexpr import matches
-from commnav_swarm.messages import Message
+from commnav_swarm.protocol.messages import Message
 
 Observer = Callable[[str, Message], None]
 

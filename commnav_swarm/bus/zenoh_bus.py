@@ -25,8 +25,8 @@ from typing import Any
 import zenoh
 
 from commnav_swarm.errors import UsageError
-from commnav_swarm.messages import Message, encode
 from commnav_swarm.paths import input_file
+from commnav_swarm.protocol.messages import Message, encode
 
 DEFAULT_PORT = 7447
 SHARED_MEMORY = "transport/shared_memory"

@@ -16,11 +16,11 @@ import time
 from collections.abc import Callable
 from typing import Protocol
 
-from commnav_swarm import events
-from commnav_swarm.messages import Message, Tick
 from commnav_swarm.nodes.runtime import Inbound, NodeRuntime
 from commnav_swarm.options import NodeOptions
 from commnav_swarm.phases import Phase
+from commnav_swarm.protocol import events
+from commnav_swarm.protocol.messages import Message, Tick
 
 
 class ClockedNode(Protocol):

@@ -22,11 +22,8 @@ import uuid
 from collections.abc import Callable
 from typing import Any
 
-from commnav_swarm import events
 from commnav_swarm.control.registry import ControllerError
 from commnav_swarm.errors import UsageError
-from commnav_swarm.keys import WORLD, node_robot, robot_node
-from commnav_swarm.messages import Message, Outbox, Tick
 from commnav_swarm.nodes.clocks import clock_of
 from commnav_swarm.nodes.common import SETTLE_S, TICK, TICK_WINDOW
 from commnav_swarm.nodes.roster import Roster
@@ -34,7 +31,9 @@ from commnav_swarm.nodes.runtime import Inbound, Liveness, NodeRuntime, Stopped
 from commnav_swarm.options import NodeOptions
 from commnav_swarm.phases import PHASE, Phase, StepContext, phases_of, senders, wait_factor
 from commnav_swarm.processes import ROLE, Role
-from commnav_swarm.protocol import keyspace
+from commnav_swarm.protocol import events, keyspace
+from commnav_swarm.protocol.keys import WORLD, node_robot, robot_node
+from commnav_swarm.protocol.messages import Message, Outbox, Tick
 from commnav_swarm.protocol.names import role_of
 
 DROPPED_EXIT = 3

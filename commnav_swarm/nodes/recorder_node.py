@@ -28,14 +28,13 @@ from pathlib import Path
 
 import msgspec
 
-from commnav_swarm import events
 from commnav_swarm.errors import WriteFailed
-from commnav_swarm.keys import RECORDER, WORLD
-from commnav_swarm.messages import NodeEvent, RejectedMessage, Relay, decode
 from commnav_swarm.nodes.common import TICK, NodeOptions
 from commnav_swarm.nodes.runtime import Inbound, Liveness, NodeRuntime, RawSample, Stopped
 from commnav_swarm.paths import mount_of, write_failed
-from commnav_swarm.protocol import keyspace
+from commnav_swarm.protocol import events, keyspace
+from commnav_swarm.protocol.keys import RECORDER, WORLD
+from commnav_swarm.protocol.messages import NodeEvent, RejectedMessage, Relay, decode
 from commnav_swarm.protocol.names import role_of
 from commnav_swarm.recording.mcap_log import McapLog
 

@@ -16,12 +16,12 @@ import time
 from collections.abc import Callable
 from typing import Any, Protocol
 
-from commnav_swarm import events
 from commnav_swarm.environment import Environment
-from commnav_swarm.keys import BASE, CHANNEL, WORLD, node_robot, robot_node
-from commnav_swarm.messages import RobotReport
 from commnav_swarm.nodes.runtime import Inbound, Liveness, NodeRuntime
 from commnav_swarm.options import NodeOptions
+from commnav_swarm.protocol import events
+from commnav_swarm.protocol.keys import BASE, CHANNEL, WORLD, node_robot, robot_node
+from commnav_swarm.protocol.messages import RobotReport
 from commnav_swarm.roles import world
 from commnav_swarm.scenario import Scenario
 

@@ -33,12 +33,11 @@ from typing import Any
 import msgspec
 import zenoh
 
-from commnav_swarm import events
 from commnav_swarm.bus.zenoh_bus import Inlet, Waker, ZenohBus, ZenohOptions, check_config_file
-from commnav_swarm.health import Heartbeat
-from commnav_swarm.keys import Keys
-from commnav_swarm.messages import Message, NodeEvent, RejectedMessage, Relay, Relayed, encode
-from commnav_swarm.protocol import keyspace
+from commnav_swarm.nodes.health import Heartbeat
+from commnav_swarm.protocol import events, keyspace
+from commnav_swarm.protocol.keys import Keys
+from commnav_swarm.protocol.messages import Message, NodeEvent, RejectedMessage, Relay, Relayed, encode
 from commnav_swarm.protocol.names import role_of
 
 

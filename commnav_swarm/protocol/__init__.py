@@ -1,10 +1,12 @@
-"""The wire protocol in one place: node names and phase names (:mod:`.names`), the key space (:mod:`.keyspace`) and
-the packet kinds (:mod:`.packets`). Message types themselves are in :mod:`commnav_swarm.messages`; everything else —
-decoding and envelope checks, subscriptions, access rules, history codes, the README's key table — derives from these
-tables.
+"""The wire protocol in one place: node names and phase names (:mod:`.names`), the message types (:mod:`.messages`),
+the node event kinds and their details (:mod:`.events`), the key space (:mod:`.keyspace`) and a swarm's keys with the
+checks every node applies at its edge (:mod:`.keys`), and the packet kinds with the packet itself (:mod:`.packets`).
+Everything else — decoding and envelope checks, subscriptions, access rules, history codes, the README's key table —
+derives from these tables. The protocol imports only the models and :mod:`commnav_swarm.errors` (docs/design.md,
+*Layers*).
 
-The tables are loaded on first use (PEP 562): :mod:`commnav_swarm.messages` reads the phase names of :mod:`.names`,
-and the key space reads the message types, so importing this package must not import the key space at once."""
+The tables are re-exported here on first use (PEP 562), so importing :mod:`.names` alone (the command line does)
+does not load every message type."""
 
 from __future__ import annotations
 

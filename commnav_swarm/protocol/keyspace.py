@@ -1,9 +1,9 @@
 """The key space of a swarm: one entry per key family, with its message type, who publishes it, who reads it.
 
 Everything about keys derives from :data:`KEYS`: which type a key carries and which node must have sent it (the edge
-checks of :class:`commnav_swarm.keys.Keys`), each node's subscriptions (:func:`subscriptions`), the security
-profile's per-identity rules (:mod:`commnav_swarm.security`), and the key table of the README (:func:`readme_table`;
-a test fails when the README and this table disagree).
+checks of :class:`commnav_swarm.protocol.keys.Keys`), each node's subscriptions (:func:`subscriptions`), the security
+profile's per-identity rules (:mod:`commnav_swarm.launch.security`), and the key table of the README
+(:func:`readme_table`; a test fails when the README and this table disagree).
 
 A pattern's last chunk may be a variable in angle brackets. For ``tx/<src>``, ``report/<robot>``, ``event/<node>`` and
 ``alive/<node>`` it names the publishing node (``sender=None``); ``rx/<dst>`` is published by the channel proxy and
@@ -21,7 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from commnav_swarm.messages import (
+from commnav_swarm.protocol.messages import (
     Estimate,
     Inbox,
     LinkBatch,

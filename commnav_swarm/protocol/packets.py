@@ -1,12 +1,13 @@
-"""What robots and the base send each other through the channel proxy: one entry per packet kind.
+"""What robots and the base send each other through the channel proxy: one entry per packet kind, and the
+:class:`Packet` itself (the unit the proxy samples, forwards or drops) with the Outbox that carries a node's packets.
 
 Each kind has its message type, its direction and the field that names its robot. Everything else derives from this
 table: the kind written in every link decision (``LinkDecision.kind``), the history's kind codes (the order below;
 hashed, so append new kinds at the end), the uplink test of the connected set, and the envelope checks that reject
-a packet going the wrong way or naming the wrong robot (:meth:`commnav_swarm.keys.Keys.envelope_error`).
+a packet going the wrong way or naming the wrong robot (:meth:`commnav_swarm.protocol.keys.Keys.envelope_error`).
 
-Adding a packet kind: its message type in :mod:`commnav_swarm.messages` (and in ``PacketMessage`` there), and one
-entry here; a type in one place but not the other stops the import with an error naming it.
+Adding a packet kind: its message type in :mod:`.messages` (and in ``PacketMessage`` there), and one entry here; a type in
+one place but not the other stops the import with an error naming it.
 """
 
 from __future__ import annotations
@@ -14,7 +15,19 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal, get_args
 
-from commnav_swarm.messages import Beacon, Control, LocalEstimate, MapEstimate, Measurement, Message, PacketMessage
+from commnav_swarm.model.channel import BASE_NODE
+from commnav_swarm.protocol.messages import (
+    Addressed,
+    Beacon,
+    Control,
+    LocalEstimate,
+    MapEstimate,
+    Measurement,
+    Message,
+    Outbox,
+    PacketMessage,
+)
+from commnav_swarm.protocol.names import node_robot
 
 Direction = Literal["uplink", "downlink", "broadcast"]
 """uplink: a robot to the base; downlink: the base to a robot; broadcast: a robot to every other robot (``all``)."""
@@ -61,3 +74,31 @@ def _check_table() -> None:
 
 
 _check_table()
+
+
+@dataclass(frozen=True, slots=True)
+class Packet:
+    """``msg`` sent by node ``src`` to node ``dst`` (``all`` for a robot beacon); its kind follows from the message
+    type (the table above)."""
+
+    src: str
+    dst: str
+    msg: Message
+    snr_db: float | None = None  # a delivered packet: the SNR its receiver measured [dB]
+
+    @property
+    def kind(self) -> str:
+        return kind_of(self.msg)
+
+
+def outbox(step: int, sender: str, phase: str, packets: list[Packet]) -> Outbox:
+    """The Outbox a node publishes on ``tx/<sender>`` for one phase (empty is a valid "nothing to send")."""
+    return Outbox(
+        step=step, sender=sender, phase=phase, packets=tuple(Addressed(peer=p.dst, msg=p.msg) for p in packets)
+    )
+
+
+def node_code(node: str) -> int:
+    """A node's id in link keys and link arrays: its robot index, or ``BASE_NODE`` for the base."""
+    robot = node_robot(node)
+    return BASE_NODE if robot is None else robot

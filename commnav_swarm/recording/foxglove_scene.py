@@ -16,7 +16,7 @@ import math
 from typing import Any
 
 from commnav_swarm.environment import Environment
-from commnav_swarm.messages import Estimate, LinkDecision, RobotReport, Tick
+from commnav_swarm.protocol.messages import Estimate, LinkDecision, RobotReport, Tick
 
 SCHEMA_NAME = "foxglove.SceneUpdate"
 FRAME = "world"

@@ -44,8 +44,9 @@ from commnav_swarm import scenario as scenario_mod
 from commnav_swarm.environment import Environment
 from commnav_swarm.errors import DataError, UsageError, WriteFailed
 from commnav_swarm.history import History, HistoryBuilder
-from commnav_swarm.keys import Keys
-from commnav_swarm.messages import (
+from commnav_swarm.paths import input_file, output_file, write_atomically, write_failed
+from commnav_swarm.protocol.keys import Keys
+from commnav_swarm.protocol.messages import (
     JSON_SCHEMA_DIALECT,
     MESSAGE_TYPES,
     NodeEvent,
@@ -54,7 +55,6 @@ from commnav_swarm.messages import (
     decode,
     json_schema,
 )
-from commnav_swarm.paths import input_file, output_file, write_atomically, write_failed
 from commnav_swarm.recording import foxglove_scene
 from commnav_swarm.recording.per_step import (
     METRICS_SCHEMA,

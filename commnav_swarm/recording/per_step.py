@@ -13,10 +13,11 @@ from typing import Any
 
 import msgspec
 
-from commnav_swarm import events, metrics
+from commnav_swarm import metrics
 from commnav_swarm.environment import Environment
-from commnav_swarm.messages import Estimate, LinkBatch, LinkDecision, Message, RobotReport, Tick
 from commnav_swarm.model.linalg2 import largest_eigenvalue
+from commnav_swarm.protocol import events
+from commnav_swarm.protocol.messages import Estimate, LinkBatch, LinkDecision, Message, RobotReport, Tick
 from commnav_swarm.recording import foxglove_scene
 
 SCENE_TOPIC = "/scene"
@@ -24,7 +25,7 @@ METRICS_TOPIC = "/metrics"
 METRICS_SCHEMA_NAME = "commnav.Metrics"
 METRICS_FIELDS = tuple(f.name for f in msgspec.structs.fields(events.Progress))
 """The figures of a ``/metrics`` record, which the recorder's ``progress`` event repeats (defined, with units, by
-:class:`commnav_swarm.events.Progress`)."""
+:class:`commnav_swarm.protocol.events.Progress`)."""
 METRICS_SCHEMA: dict[str, Any] = {
     "title": METRICS_SCHEMA_NAME,
     "description": "per-step figures derived from the recorded messages, for plotting",

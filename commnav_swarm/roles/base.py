@@ -21,13 +21,13 @@ import numpy as np
 from commnav_swarm.belief import Belief, MapLearner
 from commnav_swarm.control import harness
 from commnav_swarm.environment import Environment
-from commnav_swarm.keys import BASE, robot_node
-from commnav_swarm.messages import Control, Estimate, LocalEstimate, MapEstimate, Measurement
 from commnav_swarm.model import comm_noise
 from commnav_swarm.model import filter as info_filter
 from commnav_swarm.model.filter import ChannelFilterFusion, InfoState
 from commnav_swarm.model.sensing import noise_covariance
-from commnav_swarm.packet import Packet
+from commnav_swarm.protocol.keys import BASE, robot_node
+from commnav_swarm.protocol.messages import Control, Estimate, LocalEstimate, MapEstimate, Measurement
+from commnav_swarm.protocol.packets import Packet
 
 
 @dataclass(frozen=True, slots=True)

@@ -19,11 +19,11 @@ import msgspec
 import numpy as np
 
 from commnav_swarm.environment import Environment
-from commnav_swarm.keys import BASE, BROADCAST, CHANNEL, node_robot, robot_node
-from commnav_swarm.messages import Addressed, Inbox, LinkBatch, LinkDecision, Measurement, Outbox, Tick
 from commnav_swarm.model import comm_noise
-from commnav_swarm.packet import Packet, node_code
+from commnav_swarm.protocol.keys import BASE, BROADCAST, CHANNEL, node_robot, robot_node
+from commnav_swarm.protocol.messages import Addressed, Inbox, LinkBatch, LinkDecision, Measurement, Outbox, Tick
 from commnav_swarm.protocol.names import ROUTE_DOWN, ROUTE_NOW, ROUTE_UP
+from commnav_swarm.protocol.packets import Packet, node_code
 
 
 @dataclass(frozen=True)

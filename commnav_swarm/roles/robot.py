@@ -21,13 +21,13 @@ import numpy as np
 from commnav_swarm.belief import Belief, adopt, learned_belief
 from commnav_swarm.control import harness
 from commnav_swarm.environment import Environment
-from commnav_swarm.keys import BASE, BROADCAST, robot_node
-from commnav_swarm.messages import Beacon, Control, LocalEstimate, MapEstimate, Measurement, RobotReport, Tick
 from commnav_swarm.model import filter as info_filter
 from commnav_swarm.model.filter import InfoState
 from commnav_swarm.model.motion import random_search_step, shielded_step
 from commnav_swarm.model.sensing import measure, noise_covariance
-from commnav_swarm.packet import Packet
+from commnav_swarm.protocol.keys import BASE, BROADCAST, robot_node
+from commnav_swarm.protocol.messages import Beacon, Control, LocalEstimate, MapEstimate, Measurement, RobotReport, Tick
+from commnav_swarm.protocol.packets import Packet
 
 Point = tuple[float, float]
 

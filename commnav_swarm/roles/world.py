@@ -9,11 +9,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from commnav_swarm import events
 from commnav_swarm.environment import Environment
-from commnav_swarm.keys import WORLD
-from commnav_swarm.messages import NodeEvent, RobotReport, Tick
 from commnav_swarm.model.target import next_position
+from commnav_swarm.protocol import events
+from commnav_swarm.protocol.keys import WORLD
+from commnav_swarm.protocol.messages import NodeEvent, RobotReport, Tick
 
 Point = tuple[float, float]
 

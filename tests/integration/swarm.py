@@ -14,7 +14,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions
-from commnav_swarm.messages import NodeEvent, RejectedMessage, Tick, decode
+from commnav_swarm.protocol.messages import NodeEvent, RejectedMessage, Tick, decode
 
 
 def free_port() -> int:

@@ -12,10 +12,10 @@ from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 
-from commnav_swarm import messages as m
-from commnav_swarm.events import Stopped
-from commnav_swarm.keys import RECORDER
 from commnav_swarm.protocol import keyspace
+from commnav_swarm.protocol import messages as m
+from commnav_swarm.protocol.events import Stopped
+from commnav_swarm.protocol.keys import RECORDER
 from commnav_swarm.recording.mcap_log import info
 from tests.conftest import prepared
 from tests.integration.swarm import LiveSwarm, commnav, summary_of

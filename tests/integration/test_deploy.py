@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from commnav_swarm import netns
 from commnav_swarm.history import summary
+from commnav_swarm.launch import netns
 from commnav_swarm.recording.mcap_log import read_history
 from tests.integration.swarm import commnav, summary_of
 
@@ -111,7 +111,7 @@ def test_secure_override_gives_every_node_its_own_tls_identity() -> None:
 
 
 def test_committed_secure_configs_are_what_the_generator_writes(tmp_path: Path) -> None:
-    from commnav_swarm.security import write_profile
+    from commnav_swarm.launch.security import write_profile
 
     files = write_profile(tmp_path, Path("/etc/commnav/certs"), ["tls/0.0.0.0:7447"], "default", robots=4)
     for who, path in files.items():

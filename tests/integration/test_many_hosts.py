@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from commnav_swarm import netns
 from commnav_swarm.history import summary
+from commnav_swarm.launch import netns
 from commnav_swarm.recording.mcap_log import read_history
 from tests.integration.swarm import commnav, summary_of
 

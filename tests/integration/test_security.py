@@ -11,10 +11,10 @@ import pytest
 import zenoh
 from mcap.reader import make_reader
 
-from commnav_swarm import messages as m
 from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions
-from commnav_swarm.events import Stopped
-from commnav_swarm.security import make_certs, write_profile
+from commnav_swarm.launch.security import make_certs, write_profile
+from commnav_swarm.protocol import messages as m
+from commnav_swarm.protocol.events import Stopped
 from tests.integration.swarm import LiveSwarm, commnav, free_port, summary_of
 
 FORGED = 4242.0  # a value no honest message carries

@@ -15,8 +15,8 @@ import pytest
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 
-from commnav_swarm import messages
-from commnav_swarm.events import EventKind, RobotLost, Stopped, Timing
+from commnav_swarm.protocol import messages
+from commnav_swarm.protocol.events import EventKind, RobotLost, Stopped, Timing
 from commnav_swarm.recording.mcap_log import TYPES_BY_SCHEMA, info
 from tests.integration.swarm import LiveSwarm, alive, commnav, summary_of, wait_until
 from tests.test_recording_validity import validate_every_message

@@ -1,9 +1,9 @@
 """Node event kinds and their details, in one table: what a ``NodeEvent`` on ``event/<node>`` may say (beside the
-message types of :mod:`commnav_swarm.messages`, which import it; it imports nothing of the package).
+message types of :mod:`.messages`, which import it; it imports nothing of the package).
 
-A :class:`~commnav_swarm.messages.NodeEvent` names its kind (:class:`EventKind`, validated on the wire) and carries
-its detail as a JSON string (the recorded schema of the event keeps a string there, so a recording stays readable
-whatever a detail holds). Every kind has one detail struct (:data:`DETAILS`); a producer builds the struct and
+A :class:`~commnav_swarm.protocol.messages.NodeEvent` names its kind (:class:`EventKind`, validated on the wire) and
+carries its detail as a JSON string (the recorded schema of the event keeps a string there, so a recording stays
+readable whatever a detail holds). Every kind has one detail struct (:data:`DETAILS`); a producer builds the struct and
 ``NodeEvent.of`` makes the message (the kind follows from the detail's type); a consumer reads it back with
 ``NodeEvent.detail_as`` (:func:`decode_detail`), which answers None for an event of another kind or a detail that
 does not decode as its kind's (a recording of an earlier version whose detail was free text, a node's garbage).

@@ -29,8 +29,8 @@ from typing import Any
 
 from commnav_swarm.bus.endpoints import parse_endpoint
 from commnav_swarm.errors import CommnavError, UsageError
-from commnav_swarm.keys import BASE, CHANNEL, RECORDER, SUPERVISOR, WORLD, Keys, robot_node
 from commnav_swarm.protocol import keyspace
+from commnav_swarm.protocol.keys import BASE, CHANNEL, RECORDER, SUPERVISOR, WORLD, Keys, robot_node
 from commnav_swarm.protocol.names import role_of
 from commnav_swarm.scenario import MAX_ROBOTS
 

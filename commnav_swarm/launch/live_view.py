@@ -16,8 +16,8 @@ from typing import Any
 
 from commnav_swarm.bus.zenoh_bus import ZenohBus
 from commnav_swarm.environment import Environment
-from commnav_swarm.keys import Keys
-from commnav_swarm.messages import RejectedMessage
+from commnav_swarm.protocol.keys import Keys
+from commnav_swarm.protocol.messages import RejectedMessage
 from commnav_swarm.recording import foxglove_scene, per_step
 
 STATIC_EVERY_S = 1.0

@@ -37,25 +37,25 @@ from typing import Any
 
 import zenoh
 
-from commnav_swarm import events
 from commnav_swarm import scenario as scenario_mod
 from commnav_swarm.bus.endpoints import check_listen, check_reachable
 from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions, check_config_file, node_environment, one_line
 from commnav_swarm.control.registry import ControllerError
 from commnav_swarm.environment import Environment, save_disc
 from commnav_swarm.errors import UsageError
-from commnav_swarm.health import Heartbeat
 from commnav_swarm.history import History, summary
-from commnav_swarm.keys import RECORDER, WORLD, Keys, node_robot
-from commnav_swarm.live_view import LiveView, LiveViewUnavailable, require_sdk
-from commnav_swarm.messages import NodeEvent, RejectedMessage, decode
+from commnav_swarm.launch.live_view import LiveView, LiveViewUnavailable, require_sdk
+from commnav_swarm.launch.security import check_certs, identity, make_certs, write_profile
+from commnav_swarm.nodes.health import Heartbeat
 from commnav_swarm.nodes.recorder_node import WRITE_FAILED_EXIT, write_failure
 from commnav_swarm.options import NodeOptions, UpOptions, node_argv
 from commnav_swarm.paths import input_file, output_file, write_failed
 from commnav_swarm.processes import ROLES, spawn_order
+from commnav_swarm.protocol import events
+from commnav_swarm.protocol.keys import RECORDER, WORLD, Keys, node_robot
+from commnav_swarm.protocol.messages import NodeEvent, RejectedMessage, decode
 from commnav_swarm.protocol.names import DEFAULT_SWARM, fresh_swarm_name
 from commnav_swarm.runs import resolve
-from commnav_swarm.security import check_certs, identity, make_certs, write_profile
 from commnav_swarm.summary import Summary
 
 CORE_ROLES = tuple(r.name for r in ROLES if not r.per_robot)

@@ -9,7 +9,8 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 from commnav_swarm.errors import UsageError
-from commnav_swarm.messages import (
+from commnav_swarm.protocol import keyspace
+from commnav_swarm.protocol.messages import (
     Inbox,
     LinkBatch,
     LocalEstimate,
@@ -20,7 +21,6 @@ from commnav_swarm.messages import (
     RobotReport,
     decode,
 )
-from commnav_swarm.protocol import keyspace
 from commnav_swarm.protocol.names import (  # re-exported: the rest of the package names nodes through this module
     BASE,
     BROADCAST,

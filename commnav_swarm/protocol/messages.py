@@ -13,7 +13,7 @@ from typing import Annotated, Any, ClassVar, Literal, TypeVar
 
 import msgspec
 
-from commnav_swarm.events import Detail, EventKind, decode_detail, encode_detail
+from commnav_swarm.protocol.events import Detail, EventKind, decode_detail, encode_detail
 from commnav_swarm.protocol.names import FUSE, ROUTE_DOWN, ROUTE_NOW, ROUTE_UP, SENSE
 
 Step = Annotated[int, msgspec.Meta(ge=0)]
@@ -202,7 +202,7 @@ class Inbox(Message, kw_only=True):
 
 class NodeEvent(Message, kw_only=True):
     """Any node → all: lifecycle and fault events (lost, rejected input, stopped …), for the log. The kinds and
-    the struct of each kind's detail (a JSON string here) are the table of :mod:`commnav_swarm.events`."""
+    the struct of each kind's detail (a JSON string here) are the table of :mod:`commnav_swarm.protocol.events`."""
 
     description: ClassVar[str] = "node lifecycle or fault event"
     event: EventKind

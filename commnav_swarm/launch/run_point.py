@@ -23,8 +23,8 @@ def run_swarm(
     on_notice: Callable[[str], None] | None = None,
 ) -> Run:
     """:func:`commnav_swarm.api.swarm` for an options record (what ``commnav up`` parsed)."""
-    from commnav_swarm.live_view import LiveViewUnavailable
-    from commnav_swarm.supervisor import Supervisor
+    from commnav_swarm.launch.live_view import LiveViewUnavailable
+    from commnav_swarm.launch.supervisor import Supervisor
 
     try:
         sup = Supervisor(opts, on_progress=on_progress, on_notice=on_notice)
