@@ -18,7 +18,7 @@ from commnav_swarm import __version__
 from commnav_swarm.analysis.executors import ExecutorName
 from commnav_swarm.analysis.sweep import TransportName
 from commnav_swarm.control.registry import ControllerError
-from commnav_swarm.errors import CommnavError, DataError, RunFailed, RunInterrupted
+from commnav_swarm.errors import CommnavError, DataError
 from commnav_swarm.options import NodeOptions, SwarmOptions, UpOptions, flag_of
 from commnav_swarm.paths import input_file, output_dir, output_file
 from commnav_swarm.presets import DEFAULT_PRESET
@@ -176,6 +176,7 @@ def up(opts: UpOptions, json_out: JsonOpt = False) -> None:
     """Run the swarm as separate processes over Zenoh, record it to MCAP, print the summary."""
     from commnav_swarm.api import run_swarm
     from commnav_swarm.launch.supervisor import logs_folder
+    from commnav_swarm.run import RunFailed, RunInterrupted
 
     try:
         run = run_swarm(opts, on_progress=_PROGRESS, on_notice=lambda text: typer.echo(text, err=True))

@@ -26,8 +26,8 @@ ERRORS = {
     "DataError": "errors",
     "MissingExtra": "errors",
     "ControllerError": "control.registry",
-    "RunFailed": "errors",
-    "RunInterrupted": "errors",
+    "RunFailed": "run",
+    "RunInterrupted": "run",
     "ExecutorLost": "analysis.executors",
 }
 """The exceptions of the API (name → the module that defines it), documented in the README's "Python API"."""

@@ -88,8 +88,8 @@ def swarm(
     sweet-spot error [m]) and ``on_notice`` messages such as the live view's address.
 
     Returns the Run when every step completed (``run.failures`` names a node that was lost on the way). Raises
-    :class:`~commnav_swarm.errors.RunFailed` if the run did not complete, and on Ctrl-C (SIGINT) or SIGTERM stops
-    every child, finishes the recording and raises :class:`~commnav_swarm.errors.RunInterrupted` (a
+    :class:`~commnav_swarm.run.RunFailed` if the run did not complete, and on Ctrl-C (SIGINT) or SIGTERM stops
+    every child, finishes the recording and raises :class:`~commnav_swarm.run.RunInterrupted` (a
     KeyboardInterrupt) holding the steps that completed.
     """
     opts = UpOptions(

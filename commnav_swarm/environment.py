@@ -25,13 +25,14 @@ from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 from types import MappingProxyType
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import msgspec
 import numpy as np
 
 from commnav_swarm import scenario as scenario_mod
 from commnav_swarm.control.registry import Controller, boundary_of, load_controller
+from commnav_swarm.map_belief import Belief, bilinear, map_message
 from commnav_swarm.model import learning
 from commnav_swarm.model.channel import ChannelModel, ChannelParams
 from commnav_swarm.model.filter import InfoState
@@ -41,9 +42,6 @@ from commnav_swarm.model.sensing import SensingParams
 from commnav_swarm.model.target import TargetMotion, scripted_position
 from commnav_swarm.model.workspace import NoSafeDiscError, SafeDisc, safe_disc
 from commnav_swarm.scenario import Scenario, ScenarioError
-
-if TYPE_CHECKING:
-    from commnav_swarm.belief import Belief
 
 DISC_CLEARANCE_M = 0.5
 """Gap kept between the safe disc's edge and the robots, the target start and straddled obstacles."""
@@ -172,8 +170,6 @@ class Environment:
     @cached_property
     def belief(self) -> Belief:
         """The map and disc every node starts with: the scenario's fixed map, or the survey's learned map."""
-        from commnav_swarm.belief import Belief, bilinear, map_message
-
         if self.prior_map is None:
             return Belief(0, self.disc, self.channel.believed_snr_bilinear_db)
         prior = self.prior_map

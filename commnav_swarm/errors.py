@@ -1,16 +1,13 @@
 """The errors a user can fix, with the exit code the CLI gives each: one line, never a traceback.
 
+The exceptions of a swarm run that carry what it recorded (``RunFailed``, ``RunInterrupted``) are beside that run,
+in :mod:`commnav_swarm.run`: this module imports nothing of the package, so every layer can raise its errors.
+
 Library functions raise these (a notebook user sees the same message as a CLI user); ``commnav`` prints
 ``commnav: error: <message>`` and exits with :attr:`CommnavError.exit_code`.
 """
 
 from __future__ import annotations
-
-from pathlib import Path
-from typing import TYPE_CHECKING
-
-if TYPE_CHECKING:
-    from commnav_swarm.run import Run
 
 
 class CommnavError(Exception):
@@ -43,36 +40,3 @@ class MissingExtra(CommnavError):
     """An optional package a function needs is not installed; the message names the extra to install (exit 2)."""
 
     exit_code = 2
-
-
-class RunFailed(CommnavError):
-    """A swarm run that did not complete (a core node died, the recording is incomplete …) (exit code 1).
-
-    ``failures`` lists what went wrong, one line each; ``run`` is what the recording holds of the steps that did
-    complete, if it could be read (else None); ``record`` is where the recording is.
-    """
-
-    exit_code = 1
-
-    def __init__(self, failures: list[str], run: Run | None = None, record: Path | None = None) -> None:
-        super().__init__("the swarm run failed: " + "; ".join(failures or ["no reason given"]))
-        self.failures = list(failures)
-        self.run = run
-        self.record = record
-
-
-class RunInterrupted(KeyboardInterrupt):
-    """A swarm run stopped by Ctrl-C (SIGINT) or SIGTERM after every child was stopped and the recording finished.
-
-    A KeyboardInterrupt, so a notebook cell or a script stops as it would on any interrupt; ``run`` holds the steps
-    that completed (or None if the recording could not be read), ``failures`` what else was reported, ``record``
-    where the recording is.
-    """
-
-    exit_code = 130
-
-    def __init__(self, failures: list[str], run: Run | None = None, record: Path | None = None) -> None:
-        super().__init__("interrupted")
-        self.failures = list(failures)
-        self.run = run
-        self.record = record

@@ -20,7 +20,7 @@ class built with the channel's parameters whose instances satisfy :class:`~commn
 positions and step only, so that every process draws the same channel.
 
 The built-in names are known without reading any entry point (:data:`~commnav_swarm.model.channel.MULTIPATH_MODELS`,
-:data:`~commnav_swarm.model.channel.RECEIVERS`, :func:`commnav_swarm.control.registry.builtins`), so loading and
+:data:`~commnav_swarm.model.channel.RECEIVERS`, :func:`commnav_swarm.control.builtin.builtins`), so loading and
 validating a scenario that uses them reads no package metadata; the entry points are read (once per process) only
 for a name that is not a built-in, and by ``commnav plugins``. Names are found without importing the plugins; a
 plugin is imported when a scenario uses it. A built-in name always wins, and of two distributions registering one
@@ -83,7 +83,7 @@ class Plugin:
 
 def _builtins(kind: Kind) -> dict[str, Any]:
     if kind == "controllers":
-        from commnav_swarm.control.registry import builtins
+        from commnav_swarm.control.builtin import builtins
 
         return dict(builtins())
     from commnav_swarm.model.channel import MULTIPATH_MODELS, RECEIVERS

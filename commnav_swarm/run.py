@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from commnav_swarm import metrics
-from commnav_swarm.errors import DataError, MissingExtra
+from commnav_swarm.errors import CommnavError, DataError, MissingExtra
 from commnav_swarm.history import BASE_CODE, KINDS, UPLINK_KINDS, History, summary
 from commnav_swarm.paths import output_dir, output_file, write_atomically
 from commnav_swarm.scenario import Scenario
@@ -157,3 +157,36 @@ def uplink_snr_db(h: History) -> np.ndarray:
     up = np.isin(lk["kind"], [KINDS.index(k) for k in UPLINK_KINDS]) & (lk["dst"] == BASE_CODE)
     out[lk["step"][up], lk["src"][up]] = lk["snr_db"][up]
     return out
+
+
+class RunFailed(CommnavError):
+    """A swarm run that did not complete (a core node died, the recording is incomplete …) (exit code 1).
+
+    ``failures`` lists what went wrong, one line each; ``run`` is what the recording holds of the steps that did
+    complete, if it could be read (else None); ``record`` is where the recording is.
+    """
+
+    exit_code = 1
+
+    def __init__(self, failures: list[str], run: Run | None = None, record: Path | None = None) -> None:
+        super().__init__("the swarm run failed: " + "; ".join(failures or ["no reason given"]))
+        self.failures = list(failures)
+        self.run = run
+        self.record = record
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """A swarm run stopped by Ctrl-C (SIGINT) or SIGTERM after every child was stopped and the recording finished.
+
+    A KeyboardInterrupt, so a notebook cell or a script stops as it would on any interrupt; ``run`` holds the steps
+    that completed (or None if the recording could not be read), ``failures`` what else was reported, ``record``
+    where the recording is.
+    """
+
+    exit_code = 130
+
+    def __init__(self, failures: list[str], run: Run | None = None, record: Path | None = None) -> None:
+        super().__init__("interrupted")
+        self.failures = list(failures)
+        self.run = run
+        self.record = record

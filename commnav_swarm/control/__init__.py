@@ -6,7 +6,8 @@ communication constraint) and ``cbf-connectivity`` (a control-barrier QP). A sce
 :mod:`.harness` for what happens to the returned steps.
 """
 
-from commnav_swarm.control.observation import Observation
-from commnav_swarm.control.registry import Controller, ControllerError, builtins, load_controller
+from commnav_swarm.control.builtin import builtins
+from commnav_swarm.control.observation import Controller, Observation
+from commnav_swarm.control.registry import ControllerError, load_controller
 
 __all__ = ["Controller", "ControllerError", "Observation", "builtins", "load_controller"]

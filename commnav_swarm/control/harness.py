@@ -19,8 +19,8 @@ from commnav_swarm.model import navigation as nav
 from commnav_swarm.model.workspace import SafeDisc
 
 if TYPE_CHECKING:
-    from commnav_swarm.belief import Belief
     from commnav_swarm.environment import Environment
+    from commnav_swarm.map_belief import Belief
     from commnav_swarm.model.filter import InfoState
 
 Point = tuple[float, float]

@@ -1,4 +1,5 @@
-"""What a controller sees in one step: a frozen record, every quantity with its unit in its name.
+"""What a controller sees in one step (a frozen record, every quantity with its unit in its name) and what a
+controller is (:class:`Controller`).
 
 Centralized, the base builds one for the robots whose uplink arrived (N_b[k]) and asks for all their steps at once;
 decentralized, each robot builds one for itself from its own position and the beacons it heard (N_j[k]).
@@ -8,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, Protocol
 
 import numpy as np
 
@@ -72,3 +73,10 @@ class Observation:
             value = getattr(self, name)
             if isinstance(value, np.ndarray) and value.flags.writeable:
                 value.flags.writeable = False
+
+
+class Controller(Protocol):
+    """What a controller is: ``controls(obs)`` → the displacement of each controlled robot this step, an array
+    (len(obs.controlled), 2) [m] (:mod:`commnav_swarm.control.registry` loads one)."""
+
+    def controls(self, obs: Observation) -> np.ndarray: ...

@@ -14,11 +14,12 @@ import sysconfig
 import traceback
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Literal, Protocol
+from typing import Any, Literal
 
 import numpy as np
 
-from commnav_swarm.control.observation import Observation
+from commnav_swarm.control.builtin import builtins
+from commnav_swarm.control.observation import Controller, Observation
 from commnav_swarm.errors import CommnavError, UsageError
 
 Boundary = Literal["safe_disc", "workspace"]
@@ -56,10 +57,6 @@ class ControllerError(CommnavError):
         return cls(f"controller {name!r} raised {type(exc).__name__}: {exc}{at}", traceback_text=text)
 
 
-class Controller(Protocol):
-    def controls(self, obs: Observation) -> np.ndarray: ...
-
-
 class _FunctionController:
     def __init__(self, fn: Callable[[Observation], Any]) -> None:
         self.fn = fn
@@ -67,18 +64,6 @@ class _FunctionController:
 
     def controls(self, obs: Observation) -> np.ndarray:
         return np.asarray(self.fn(obs), dtype=float)
-
-
-def builtins() -> dict[str, Callable[[], Controller]]:
-    """Name → factory of the built-in controllers."""
-    from commnav_swarm.control.cbf import CbfConnectivity
-    from commnav_swarm.control.navigation_functions import NoCommNavigationFunction, PaperNavigationFunction
-
-    return {
-        "paper-nf": PaperNavigationFunction,
-        "nf-no-comm": NoCommNavigationFunction,
-        "cbf-connectivity": CbfConnectivity,
-    }
 
 
 def load_controller(spec: str) -> Controller:

@@ -12,9 +12,9 @@ import threading
 from collections.abc import Callable, Iterator
 from typing import Any
 
-from commnav_swarm.errors import MissingExtra, RunFailed, RunInterrupted
+from commnav_swarm.errors import MissingExtra
 from commnav_swarm.options import UpOptions
-from commnav_swarm.run import Run
+from commnav_swarm.run import Run, RunFailed, RunInterrupted
 
 
 def run_swarm(

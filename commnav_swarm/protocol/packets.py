@@ -4,10 +4,10 @@
 Each kind has its message type, its direction and the field that names its robot. Everything else derives from this
 table: the kind written in every link decision (``LinkDecision.kind``), the history's kind codes (the order below;
 hashed, so append new kinds at the end), the uplink test of the connected set, and the envelope checks that reject
-a packet going the wrong way or naming the wrong robot (:meth:`commnav_swarm.protocol.keys.Keys.envelope_error`).
+a packet going the wrong way or naming the wrong robot (:meth:`.keys.Keys.envelope_error`).
 
-Adding a packet kind: its message type in :mod:`.messages` (and in ``PacketMessage`` there), and one entry here; a type in
-one place but not the other stops the import with an error naming it.
+Adding a packet kind: its message type in :mod:`.messages` (and in ``PacketMessage`` there), and one entry here; a
+type in one place but not the other stops the import with an error naming it.
 """
 
 from __future__ import annotations

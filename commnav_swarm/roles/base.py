@@ -18,9 +18,10 @@ from dataclasses import dataclass, field
 import msgspec
 import numpy as np
 
-from commnav_swarm.belief import Belief, MapLearner
+from commnav_swarm.belief import MapLearner
 from commnav_swarm.control import harness
 from commnav_swarm.environment import Environment
+from commnav_swarm.map_belief import Belief
 from commnav_swarm.model import comm_noise
 from commnav_swarm.model import filter as info_filter
 from commnav_swarm.model.filter import ChannelFilterFusion, InfoState

@@ -18,9 +18,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from commnav_swarm.belief import Belief, adopt, learned_belief
+from commnav_swarm.belief import adopt, learned_belief
 from commnav_swarm.control import harness
 from commnav_swarm.environment import Environment
+from commnav_swarm.map_belief import Belief
 from commnav_swarm.model import filter as info_filter
 from commnav_swarm.model.filter import InfoState
 from commnav_swarm.model.motion import random_search_step, shielded_step
