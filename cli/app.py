@@ -300,8 +300,8 @@ def report(
     force: ForceOpt = False,
 ) -> None:
     """Figures (trajectories, SNR maps, connectivity, tracking) and summary.json of one recorded run."""
-    from commnav_swarm.analysis.report import FIGURES, OUTPUTS
     from commnav_swarm.api import load
+    from commnav_swarm.recording.report import FIGURES, OUTPUTS
 
     output_dir(out, "--out", keep=() if force else OUTPUTS)  # before any work
     problem: DataError | None = None

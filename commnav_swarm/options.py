@@ -187,7 +187,7 @@ class UpOptions(SwarmOptions):
         if self.listen:
             parse_endpoint(self.listen, "--listen")
         if self.listen and self.secure:
-            from commnav_swarm.launch.security import check_secure_listen
+            from commnav_swarm.bus.endpoints import check_secure_listen
 
             check_secure_listen(self.listen)
         if self.certs is not None and not self.secure:

@@ -124,7 +124,7 @@ class Run:
     def report(self, out_dir: str | Path) -> dict[str, Any]:
         """Write what ``commnav report`` writes (the figures and ``summary.json``) into ``out_dir``; return the
         summary written (this run's summary plus the dropped packets per robot and link)."""
-        from commnav_swarm.analysis.report import write_report
+        from commnav_swarm.recording.report import write_report
 
         return write_report(self.history, output_dir(Path(out_dir), "--out"))
 

@@ -15,9 +15,9 @@ import pytest
 
 from commnav_swarm import history, sim
 from commnav_swarm.analysis import claims, paper, stats
-from commnav_swarm.analysis.report import FIGURES, write_report
 from commnav_swarm.analysis.sweep import run_seed
 from commnav_swarm.presets import OPERATING_POINTS
+from commnav_swarm.recording.report import FIGURES, write_report
 from tests.conftest import SUMMARY_KEYS, prepared
 from tests.integration.swarm import wait_until
 
@@ -63,7 +63,7 @@ def test_report_of_a_recording_and_of_the_in_process_history_agree(tmp_path: Pat
 
 
 def test_figures_share_one_time_axis_fit_their_panels_and_their_data() -> None:
-    from commnav_swarm.analysis import report
+    from commnav_swarm.recording import report
 
     learned = sim.run(*prepared("fig3", "steps=30", "channel.knowledge=learned", "channel.learning.update_every=10"))
     fixed = sim.run(*prepared("fig3", "steps=30"))

@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 import commnav_swarm
-from commnav_swarm.analysis.report import FIGURES
 from commnav_swarm.errors import DataError, MissingExtra, UsageError
 from commnav_swarm.recording.mcap_log import is_finished
+from commnav_swarm.recording.report import FIGURES
 from commnav_swarm.run import RunInterrupted
 from commnav_swarm.scenario import ScenarioError
 from commnav_swarm.summary import from_builtins, to_builtins

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from commnav_swarm import simulate
-from commnav_swarm.analysis.report import comm_noise_by_snr, write_report
 from commnav_swarm.environment import Environment
+from commnav_swarm.recording.report import comm_noise_by_snr, write_report
 from commnav_swarm.runs import resolve
 
 NOISE = {"channel.receiver": "noise"}

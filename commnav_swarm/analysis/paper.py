@@ -19,13 +19,14 @@ from typing import Any
 import numpy as np
 
 from commnav_swarm import sim
-from commnav_swarm.analysis import claims, report, stats
+from commnav_swarm.analysis import claims, stats
 from commnav_swarm.analysis.executors import Executor
 from commnav_swarm.analysis.stats import ci_bars, mean_ci95
 from commnav_swarm.analysis.sweep import Point, SweepSpec, run_sweep
 from commnav_swarm.errors import UsageError
 from commnav_swarm.history import History
 from commnav_swarm.presets import OPERATING_POINTS, PAPER_PRESETS, RECEDING_PRESETS
+from commnav_swarm.recording import report
 from commnav_swarm.runs import prepare, resolve
 
 K_VALUES = ("0", "1", "2", "4", "8", "16")

@@ -386,7 +386,7 @@ def sweep_figure(runs: list[dict[str, Any]], vary: tuple[tuple[str, tuple[str, .
     axis joined by a line; a category (a controller, a mode) is a group of points in the order given, labelled by
     its short name, the series side by side. Drawn without pyplot: the caller's backend and figures are untouched."""
     from commnav_swarm.analysis.compare import METRICS, comparison, short_name
-    from commnav_swarm.analysis.report import subplots
+    from commnav_swarm.recording.report import subplots
 
     table = comparison(runs, vary, None)
     (x_key, xs), others = vary[0], [k for k, _ in vary[1:]]

@@ -19,6 +19,9 @@ IP_PROTOCOLS = ("tcp", "tls", "udp", "quic", "ws")
 OTHER_PROTOCOLS = ("unixsock-stream", "unixpipe", "serial", "vsock")
 REACH_TIMEOUT_S = 5.0
 """How long ``commnav up --connect`` tries to reach the router before it gives up."""
+TLS_PROTOCOLS = ("tls", "quic")
+"""The Zenoh link protocols the router's ``transport.link.tls`` settings secure: a secure router listens on these
+only (a ``tcp/`` listener would let anyone in without a certificate)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -70,6 +73,17 @@ def check_listen(spec: str, option: str = "--listen") -> Endpoint:
                 raise UsageError(f"{option} {spec}: {ep.host} is not an address of this machine") from None
             raise UsageError(f"{option} {spec}: cannot listen there ({exc.strerror})") from None
     return ep
+
+
+def check_secure_listen(spec: str) -> None:
+    """A UsageError naming ``--listen`` unless ``spec`` is an endpoint of one of :data:`TLS_PROTOCOLS`."""
+    if spec.partition("/")[0] not in TLS_PROTOCOLS:
+        forms = " or ".join(f"{p}/HOST:PORT" for p in TLS_PROTOCOLS)
+        raise UsageError(
+            f"--listen {spec!r}: a secure router listens on {forms} (TLS with client certificates), "
+            "e.g. --listen tls/0.0.0.0:7447"
+        )
+    parse_endpoint(spec, "--listen")
 
 
 def check_reachable(spec: str, option: str = "--connect", timeout_s: float = REACH_TIMEOUT_S) -> Endpoint:

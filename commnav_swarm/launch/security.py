@@ -27,7 +27,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from commnav_swarm.bus.endpoints import parse_endpoint
+from commnav_swarm.bus.endpoints import check_secure_listen
 from commnav_swarm.errors import CommnavError, UsageError
 from commnav_swarm.protocol import keyspace
 from commnav_swarm.protocol.keys import BASE, CHANNEL, RECORDER, SUPERVISOR, WORLD, Keys, robot_node
@@ -36,9 +36,6 @@ from commnav_swarm.scenario import MAX_ROBOTS
 
 CA = "ca.crt"
 CA_KEY = "ca.key"
-TLS_PROTOCOLS = ("tls", "quic")
-"""The Zenoh link protocols the router's ``transport.link.tls`` settings secure: a secure router listens on these
-only (a ``tcp/`` listener would let anyone in without a certificate)."""
 
 
 class CertificatesFailed(CommnavError):
@@ -57,22 +54,12 @@ def check_robots(robots: int) -> int:
 
 def check_profile(listen: list[str], swarm: str, robots: int) -> None:
     """A UsageError naming the option for what :func:`write_profile` would write wrong: a swarm name that is not
-    one key chunk, a robot count out of range, a listener that is not a TLS endpoint (:data:`TLS_PROTOCOLS`)."""
+    one key chunk, a robot count out of range, a listener that is not a TLS endpoint
+    (:data:`~commnav_swarm.bus.endpoints.TLS_PROTOCOLS`)."""
     Keys(swarm)
     check_robots(robots)
     for spec in listen:
         check_secure_listen(spec)
-
-
-def check_secure_listen(spec: str) -> None:
-    """A UsageError naming ``--listen`` unless ``spec`` is an endpoint of one of :data:`TLS_PROTOCOLS`."""
-    if spec.partition("/")[0] not in TLS_PROTOCOLS:
-        forms = " or ".join(f"{p}/HOST:PORT" for p in TLS_PROTOCOLS)
-        raise UsageError(
-            f"--listen {spec!r}: a secure router listens on {forms} (TLS with client certificates), "
-            "e.g. --listen tls/0.0.0.0:7447"
-        )
-    parse_endpoint(spec, "--listen")
 
 
 def check_certs_folder(out: Path) -> None:
