@@ -1,12 +1,15 @@
-"""Layering rules that keep the house livable (docs/design.md)."""
+"""Layering rules that keep the house livable (docs/design.md, *Layers*: the list there is what these tests read)."""
 
 from __future__ import annotations
 
 import ast
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 import commnav_swarm.model
 
@@ -52,7 +55,8 @@ def test_every_package_is_installed() -> None:
 
 def package_imports() -> dict[str, set[str]]:
     """Module → the package modules it imports, function-level and ``TYPE_CHECKING`` imports included (an import
-    that runs later is still a dependency)."""
+    that runs later is still a dependency), and the packages whose ``__init__`` such an import runs first (but the
+    importer's own packages, which ran before it)."""
     root = MODEL_DIR.parents[1]
     modules = {
         ".".join(p.relative_to(root).with_suffix("").parts).removesuffix(".__init__"): p
@@ -71,10 +75,19 @@ def package_imports() -> dict[str, set[str]]:
                     base = ".".join(
                         package.split(".")[: len(package.split(".")) - node.level + 1] + ([base] if base else [])
                     )
-                found.add(base)
-                found.update(f"{base}.{a.name}" for a in node.names)  # `from pkg import module`
+                for (
+                    a
+                ) in node.names:  # `from pkg import module` imports the module; `from module import name` the module
+                    found.add(f"{base}.{a.name}" if f"{base}.{a.name}" in modules else base)
+        found |= {p for m in found for p in _packages(m)} - _packages(name)  # `import a.b.c` runs a and a.b first
         graph[name] = {m for m in found if m in modules and m != name}
     return graph
+
+
+def _packages(module: str) -> set[str]:
+    """The packages Python initialises before ``module`` (``a``, ``a.b`` for ``a.b.c``)."""
+    parts = module.split(".")
+    return {".".join(parts[:i]) for i in range(1, len(parts))}
 
 
 def cycles_within(graph: dict[str, set[str]], prefixes: tuple[str, ...]) -> list[list[str]]:
@@ -121,3 +134,75 @@ def test_the_analysis_sits_below_the_api_without_cycles() -> None:
     assert upward == set(), f"the analysis imports the API: {sorted(upward)}"
     assert cycles_within(graph, ("commnav_swarm.analysis", "commnav_swarm.api", "commnav_swarm.run")) == []
     assert graph["commnav_swarm.analysis.stats"] == set()  # the statistics need nothing of the package
+
+
+def layers(design: Path | None = None) -> list[tuple[str, tuple[str, ...]]]:
+    """The layers of docs/design.md's *Layers* list, lowest first: (its first words, the package modules it names).
+    An item is ``N. `name`, `name` — what it is``; a name is a module or a package of ``commnav_swarm``, or
+    ``commnav_swarm`` itself (the package root)."""
+    root = MODEL_DIR.parents[1]
+    text = (design or root / "docs" / "design.md").read_text()
+    section = text.split("\n## Layers\n", 1)[1].split("\n## ", 1)[0]
+    out = []
+    for item in re.findall(r"^\d+\. (.+?) — ", section, flags=re.MULTILINE):
+        names = re.findall(r"`([^`]+)`", item)
+        out.append((item, tuple(n if n == "commnav_swarm" else f"commnav_swarm.{n}" for n in names)))
+    return out
+
+
+LAYERS = layers()
+
+
+def layer_of(module: str) -> int | None:
+    """The index in :data:`LAYERS` of the layer that names ``module`` or, failing that, its nearest package."""
+    best: tuple[int, int] | None = None  # (length of the name that matched, layer)
+    for index, (_, names) in enumerate(LAYERS):
+        for name in names:
+            within = module == name or (name != "commnav_swarm" and module.startswith(name + "."))  # the root: itself
+            if within and (best is None or len(name) > best[0]):
+                best = (len(name), index)
+    return None if best is None else best[1]
+
+
+def test_design_lists_layers_that_cover_every_module() -> None:
+    """Every module of the package is in one layer of docs/design.md, and every name listed there exists."""
+    graph = package_imports()
+    assert len(LAYERS) >= 10, LAYERS
+    assert sorted(m for m in graph if layer_of(m) is None) == []
+    listed = [name for _, names in LAYERS for name in names]
+    assert sorted(n for n in listed if not any(m == n or m.startswith(n + ".") for m in graph)) == []
+    assert len(listed) == len(set(listed)), "a name is listed in two layers"
+
+
+def test_no_import_cycle_in_the_package() -> None:
+    """No two modules of the package import each other, directly or through others — function-level and
+    ``TYPE_CHECKING`` imports included (docs/design.md, *Layers*)."""
+    assert cycles_within(package_imports(), ("commnav_swarm",)) == []
+
+
+@pytest.mark.parametrize("index", range(len(LAYERS)), ids=[item.split(" ")[0].strip("`,") for item, _ in LAYERS])
+def test_a_layer_imports_nothing_above_it(index: int) -> None:
+    """docs/design.md, *Layers*: a module of this layer imports only from its own layer and the layers below it
+    (function-level and ``TYPE_CHECKING`` imports included)."""
+    graph = package_imports()
+    upward = sorted(
+        f"{m} imports {dep} ({'no layer' if layer_of(dep) is None else LAYERS[layer_of(dep)][0]})"
+        for m in graph
+        if layer_of(m) == index
+        for dep in graph[m]
+        if layer_of(dep) is None or layer_of(dep) > index
+    )
+    assert upward == []
+
+
+def test_the_package_never_imports_the_command_line() -> None:
+    """The CLI (installed as commnav_cli) sits above the whole package: no module of it imports the CLI."""
+    root = MODEL_DIR.parents[1]
+    found = []
+    for path in (root / "commnav_swarm").rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else []
+            if isinstance(node, ast.ImportFrom) and node.module:
+                names = [node.module]
+            found += [f"{path.relative_to(root)} imports {n}" for n in names if n.split(".")[0] == "commnav_cli"]
+    assert found == []

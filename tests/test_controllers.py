@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from commnav_swarm import sim
-from commnav_swarm.control import ControllerError, Observation, builtins, harness, load_controller
+from commnav_swarm.control import Observation, builtins, harness
+from commnav_swarm.control.registry import ControllerError, load_controller
 from commnav_swarm.errors import UsageError
 from commnav_swarm.history import summary
 from commnav_swarm.summary import to_json

@@ -262,7 +262,7 @@ def test_controller_mistakes_are_usage_errors_when_the_scenario_is_prepared(
     tmp_path: Path, spec: str, message: str
 ) -> None:
     import commnav_swarm
-    from commnav_swarm.control import ControllerError
+    from commnav_swarm.control.registry import ControllerError
     from commnav_swarm.errors import UsageError
 
     for name, text in USER_CONTROLLERS.items():
