@@ -18,7 +18,7 @@ from commnav_swarm import __version__
 from commnav_swarm.analysis.executors import ExecutorName
 from commnav_swarm.analysis.sweep import TransportName
 from commnav_swarm.control.registry import ControllerError
-from commnav_swarm.errors import CommnavError, DataError, RunFailed, RunInterrupted
+from commnav_swarm.errors import CommnavError, DataError
 from commnav_swarm.options import NodeOptions, SwarmOptions, UpOptions, flag_of
 from commnav_swarm.paths import input_file, output_dir, output_file
 from commnav_swarm.presets import DEFAULT_PRESET
@@ -175,7 +175,8 @@ def sim(
 def up(opts: UpOptions, json_out: JsonOpt = False) -> None:
     """Run the swarm as separate processes over Zenoh, record it to MCAP, print the summary."""
     from commnav_swarm.api import run_swarm
-    from commnav_swarm.supervisor import logs_folder
+    from commnav_swarm.launch.supervisor import logs_folder
+    from commnav_swarm.run import RunFailed, RunInterrupted
 
     try:
         run = run_swarm(opts, on_progress=_PROGRESS, on_notice=lambda text: typer.echo(text, err=True))
@@ -280,7 +281,7 @@ def router(
     """A Zenoh router (a Python session in router mode), for hosts that do not run the official image."""
     import signal as signals
 
-    from commnav_swarm.supervisor import run_router
+    from commnav_swarm.launch.supervisor import run_router
 
     config = renamed(config, old_config, "--config", ZENOH_CONFIG_FLAG)
 
@@ -299,8 +300,8 @@ def report(
     force: ForceOpt = False,
 ) -> None:
     """Figures (trajectories, SNR maps, connectivity, tracking) and summary.json of one recorded run."""
-    from commnav_swarm.analysis.report import FIGURES, OUTPUTS
     from commnav_swarm.api import load
+    from commnav_swarm.recording.report import FIGURES, OUTPUTS
 
     output_dir(out, "--out", keep=() if force else OUTPUTS)  # before any work
     problem: DataError | None = None
@@ -522,7 +523,13 @@ def secure_config(
     ),
 ) -> None:
     """Write the secure profile: a TLS router with per-node access control, and each node's TLS configuration."""
-    from commnav_swarm.security import check_certs_folder, check_profile, make_certs, profile_files, write_profile
+    from commnav_swarm.launch.security import (
+        check_certs_folder,
+        check_profile,
+        make_certs,
+        profile_files,
+        write_profile,
+    )
 
     certs_dir = renamed(certs_dir, old_certs_dir, "--certs-dir", CERTS_FLAG) or NODE_CERTS
 
@@ -549,7 +556,7 @@ def health(
     max_age: Annotated[float, typer.Option("--max-age", help="Healthy if refreshed within this many seconds.")] = 5.0,
 ) -> None:
     """Exit 0 if the node or router of this container is connected (its heartbeat file is fresh), else 1."""
-    from commnav_swarm.health import healthy
+    from commnav_swarm.nodes.health import healthy
 
     if file is None:
         fail("no heartbeat file: set COMMNAV_HEALTH_FILE or pass --file", code=1)

@@ -22,11 +22,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from commnav_swarm.errors import CommnavError, DataError, UsageError
+from commnav_swarm.launch.run_point import run_swarm
 from commnav_swarm.options import UpOptions
 from commnav_swarm.paths import input_file, output_dir, output_file
 from commnav_swarm.presets import DEFAULT_PRESET
 from commnav_swarm.run import Run
-from commnav_swarm.run_point import run_swarm
 from commnav_swarm.runs import override_items, prepare, read_value, setting_text
 from commnav_swarm.scenario import Mode
 
@@ -88,8 +88,8 @@ def swarm(
     sweet-spot error [m]) and ``on_notice`` messages such as the live view's address.
 
     Returns the Run when every step completed (``run.failures`` names a node that was lost on the way). Raises
-    :class:`~commnav_swarm.errors.RunFailed` if the run did not complete, and on Ctrl-C (SIGINT) or SIGTERM stops
-    every child, finishes the recording and raises :class:`~commnav_swarm.errors.RunInterrupted` (a
+    :class:`~commnav_swarm.run.RunFailed` if the run did not complete, and on Ctrl-C (SIGINT) or SIGTERM stops
+    every child, finishes the recording and raises :class:`~commnav_swarm.run.RunInterrupted` (a
     KeyboardInterrupt) holding the steps that completed.
     """
     opts = UpOptions(
