@@ -250,16 +250,16 @@ def proxy_throughput(phases: int) -> float:
     """Packets/s of the proxy's work per packet: keyed SNR sampling, the keep/drop decision, and encoding the
     decision and the forwarded bytes (Zenoh I/O excluded; the process run above includes it)."""
     _scn, env = prepare("fig8", [], robots=16)
-    w = world.start(env)
-    tick = world.tick(w, env)
+    w = world.start(env.geometry, env.timeline)
+    tick = world.tick(w, env.timeline)
     packets = []
     for j in tick.robots:
-        _, out = robot.sense(robot.start(env, j), tick, env)
+        _, out = robot.sense(robot.start(env.geometry, env.sensing, j), tick, env.sensing, env.geometry)
         packets.extend(out)
     t0 = time.perf_counter()
     done = 0
     for _ in range(phases):
-        decisions, _ = channel.process(packets, tick, env)
+        decisions, _ = channel.process(packets, tick, env.channel)
         for packet, decision in decisions:
             encode(decision)
             if decision.delivered:

@@ -25,22 +25,24 @@ it from the scenario (:attr:`Environment.belief`). With ``"learned"`` it changes
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from functools import cached_property
-from typing import TYPE_CHECKING
+from types import MappingProxyType
 
+import msgspec
 import numpy as np
 
 from commnav_swarm.keys import BASE
 from commnav_swarm.messages import MapEstimate
 from commnav_swarm.model import learning
+from commnav_swarm.model.channel import ChannelParams
 from commnav_swarm.model.learning import Covariance, LearnedMap, PathLossFit, SampleBank
 from commnav_swarm.model.workspace import NoSafeDiscError, SafeDisc
+from commnav_swarm.scenario import Learning
 
-if TYPE_CHECKING:
-    from commnav_swarm.environment import Environment
+Point = tuple[float, float]
 
 
 @dataclass(frozen=True)
@@ -74,32 +76,59 @@ def bilinear(axis_m: np.ndarray, map_db: Callable[[], np.ndarray]) -> Callable[[
     return snr_db
 
 
-def learned_belief(env: Environment, msg: MapEstimate) -> Belief:
-    """The belief a map message gives, built once per process and message content (the base and every robot of an
-    in-process run share it)."""
+@dataclass(frozen=True, slots=True)
+class Knowledge:
+    """The belief record of a run: what every node believes about its links to the base at the start, and what
+    the base's learner needs to refit it (learned knowledge), built once from the scenario by
+    :class:`~commnav_swarm.environment.Environment`.
+
+    ``find_disc(safe, robots_m)``: the largest disc in the believed-safe cells ``safe`` holding every robot at
+    ``robots_m`` (N, 2) and the sweet-spot ring, else every robot and the target's path; raises NoSafeDiscError
+    (the search of :meth:`Environment.build <commnav_swarm.environment.Environment.build>`, for a refit).
+    ``memo``: the beliefs map messages gave, (version, step) → Belief, so a process builds each learned map once
+    (the base and every robot of an in-process run share them); a cache of a pure function, it never changes what
+    :func:`learned_belief` returns.
+    """
+
+    belief: Belief
+    params: ChannelParams  # the channel's: the geometry a learned map is predicted over
+    axis_m: np.ndarray  # the map grid's cell centres along each axis
+    learning: Learning  # the scenario's channel.learning table
+    threshold_db: float  # γ_t, the base link's planning threshold
+    floor_db: float  # below this SNR an uplink is lost: γ_t, or a noise receiver's floor
+    robot_starts_m: tuple[Point, ...]
+    survey: SampleBank | None  # learned knowledge: the site survey's samples (never changed: a learner copies them)
+    find_disc: Callable[[np.ndarray, np.ndarray], SafeDisc]
+    memo: dict[tuple[int, int], Belief] = field(default_factory=dict)
+
+    @property
+    def disc(self) -> SafeDisc:
+        """The safe disc every node starts with."""
+        return self.belief.disc
+
+
+def learned_belief(knowledge: Knowledge, msg: MapEstimate) -> Belief:
+    """The belief a map message gives, built once per process and message content (:attr:`Knowledge.memo`)."""
     key = (msg.version, msg.step)
-    cache = env.learned_beliefs
-    found = cache.get(key)
+    found = knowledge.memo.get(key)
     if found is not None and found.message == _unaddressed(msg):
         return found
-    model = map_from_message(env, msg)
+    model = map_from_message(knowledge.params, msg)
     disc = SafeDisc(tuple(msg.disc_center_m), msg.disc_radius_m, tuple(msg.disc_obstacles))  # type: ignore[arg-type]
-    belief = Belief(msg.version, disc, bilinear(env.channel.grid.axis_m, lambda: model.maps_db[0]), model,
+    belief = Belief(msg.version, disc, bilinear(knowledge.axis_m, lambda: model.maps_db[0]), model,
                     _unaddressed(msg))  # fmt: skip
-    cache[key] = belief
+    knowledge.memo[key] = belief
     return belief
 
 
 def _unaddressed(msg: MapEstimate) -> MapEstimate:
-    import msgspec
-
     return msg if msg.robot is None else msgspec.structs.replace(msg, robot=None, sender=BASE)
 
 
-def map_from_message(env: Environment, msg: MapEstimate) -> LearnedMap:
-    """The prediction a map message describes (its nugget per sample: τ²/count)."""
+def map_from_message(params: ChannelParams, msg: MapEstimate) -> LearnedMap:
+    """The prediction a map message describes over the channel of ``params`` (its nugget per sample: τ²/count)."""
     return LearnedMap(
-        env.channel.params,
+        params,
         PathLossFit(msg.gamma0_db, msg.path_loss_exponent, tuple(msg.attenuation_db)),
         Covariance(msg.sill_db2, msg.decorrelation_m, msg.nugget_db2),
         np.asarray(msg.samples_m, dtype=float).reshape(-1, 2),
@@ -142,70 +171,77 @@ def adopt(current: Belief, received: Belief, position_m: tuple[float, float], ra
     return received
 
 
-@dataclass
+@dataclass(frozen=True, slots=True)
 class MapLearner:
-    """The base's learning state (module docstring): its samples, where it last heard each robot, its belief."""
+    """The base's learning state (module docstring): its samples, where it last heard each robot, its belief.
 
-    env: Environment
+    Immutable: :meth:`observe` and :meth:`refit` return a new learner, so a step that returns a new
+    :class:`~commnav_swarm.roles.base.BaseState` leaves the old state (and its learner) as it was. The cost is
+    copy-on-write: an observation copies the sample bank's cell table (one dict entry per occupied map cell, the
+    cells' sums themselves are shared) and the two per-robot tables; a refit copies nothing.
+    """
+
+    knowledge: Knowledge
     bank: SampleBank
     belief: Belief
-    known_m: dict[int, tuple[float, float]]  # robot → where the base last knew it
-    heard: dict[int, int] = field(default_factory=dict)  # robot → the last step its uplink arrived
+    known_m: Mapping[int, Point]  # robot → where the base last knew it
+    heard: Mapping[int, int] = field(default_factory=dict)  # robot → the last step its uplink arrived
     seen: int = 0
 
     @classmethod
-    def start(cls, env: Environment) -> MapLearner:
-        from commnav_swarm.environment import survey_bank_of
+    def start(cls, knowledge: Knowledge) -> MapLearner:
+        """The learner before step 0: the site survey's samples, every robot where it starts, the start belief."""
+        assert knowledge.survey is not None, "a learner needs the site survey of learned knowledge"
+        bank = knowledge.survey
+        known = MappingProxyType(dict(enumerate(knowledge.robot_starts_m)))
+        return cls(knowledge, bank, knowledge.belief, known, MappingProxyType({}), bank.total)
 
-        bank = survey_bank_of(env.scenario, env.channel)
-        known = {j: r.position_m for j, r in enumerate(env.scenario.robots)}
-        return cls(env, bank, env.belief, known, seen=bank.total)
-
-    @cached_property
-    def _threshold_db(self) -> float:
-        """Below this SNR an uplink is lost: γ_t, or a noise receiver's floor."""
-        return self.env.channel.receiver.floor_db(self.env.scenario.channel.base_threshold_db)
-
-    def observe(self, k: int, arrived: dict[int, tuple[tuple[float, float], float | None]],
-                moved_m: dict[int, tuple[float, float]]) -> None:  # fmt: skip
-        """Take step k's uplinks: robot → (position, measured SNR). ``moved_m``: robot → the control the base sent
-        it at step k − 1 (centralized), which moves the last known position of a robot whose uplink is lost now."""
+    def observe(
+        self, k: int, arrived: dict[int, tuple[Point, float | None]], moved_m: Mapping[int, Point]
+    ) -> MapLearner:
+        """The learner after step k's uplinks: robot → (position, measured SNR). ``moved_m``: robot → the control
+        the base sent it at step k − 1 (centralized), which moves the last known position of a robot whose uplink
+        is lost now."""
+        known, heard = dict(self.known_m), dict(self.heard)
         points, values = [], []
         for j, (q, snr) in sorted(arrived.items()):
-            self.known_m[j] = q
-            self.heard[j] = k
+            known[j] = q
+            heard[j] = k
             if snr is not None:
                 points.append(q)
                 values.append(snr)
-        lost = [j for j, last in sorted(self.heard.items()) if last == k - 1 and j not in arrived]
-        if lost and self.env.scenario.channel.learning.censored and self.belief.learned is not None:
-            where = np.array([_moved(self.known_m[j], moved_m.get(j)) for j in lost])
-            mean, sd = self.belief.learned.predict(where)
-            sd_total = np.sqrt(sd * sd + self.belief.learned.covariance.nugget_db2)
+        lost = [j for j, last in sorted(heard.items()) if last == k - 1 and j not in arrived]
+        learned = self.belief.learned
+        if lost and self.knowledge.learning.censored and learned is not None:
+            where = np.array([_moved(known[j], moved_m.get(j)) for j in lost])
+            mean, sd = learned.predict(where)
+            sd_total = np.sqrt(sd * sd + learned.covariance.nugget_db2)
             points.extend(map(tuple, where))
-            values.extend(learning.censored_mean_db(mean, sd_total, self._threshold_db).tolist())
+            values.extend(learning.censored_mean_db(mean, sd_total, self.knowledge.floor_db).tolist())
+        bank, seen = self.bank, self.seen
         if points:
-            self.bank.add(np.array(points, dtype=float), np.array(values, dtype=float))
-            self.seen += len(points)
+            bank = bank.added(np.array(points, dtype=float), np.array(values, dtype=float))
+            seen += len(points)
+        return dataclasses.replace(
+            self, bank=bank, known_m=MappingProxyType(known), heard=MappingProxyType(heard), seen=seen
+        )
 
-    def refit(self, k: int) -> MapEstimate | None:
-        """At every ``update_every``-th step: the new map, its disc (module docstring) and its message."""
-        env = self.env
-        lrn = env.scenario.channel.learning
+    def refit(self, k: int) -> tuple[MapLearner, MapEstimate | None]:
+        """At every ``update_every``-th step: the learner with the new map, its disc (module docstring), and the
+        map's message; at any other step this learner and None."""
+        kn = self.knowledge
+        lrn = kn.learning
         if k == 0 or k % lrn.update_every:
-            return None
-        model = learning.learn(env.channel.params, self.bank, lrn.max_samples)
-        safe = model.safe_mask(env.scenario.channel.base_threshold_db, lrn.confidence)
-        robots = np.array([self.known_m[j] for j in range(len(env.scenario.robots))], dtype=float)
-        from commnav_swarm.environment import find_disc, required_discs, ring_extremes_m
-
+            return self, None
+        model = learning.learn(kn.params, self.bank, lrn.max_samples)
+        safe = model.safe_mask(kn.threshold_db, lrn.confidence)
+        robots = np.array([self.known_m[j] for j in range(len(kn.robot_starts_m))], dtype=float)
         try:
-            disc = find_disc(env, safe, required_discs(env.scenario, robots, ring_extremes_m(env.target_path_m)))
+            disc = kn.find_disc(safe, robots)
         except NoSafeDiscError:
             disc = self.belief.disc  # the new map holds no disc around every robot: keep the one they are in
         msg = map_message(k, self.belief.version + 1, model, disc, self.seen)
-        self.belief = learned_belief(env, msg)
-        return msg
+        return dataclasses.replace(self, belief=learned_belief(kn, msg)), msg
 
 
 def _moved(q: tuple[float, float], u: tuple[float, float] | None) -> tuple[float, float]:

@@ -9,6 +9,12 @@ when the base knows the true channel, the multipath map). So both are memoised p
 what they are computed from (:func:`_believed_map_key`, :func:`_disc_key`) — never by the scenario's name or seed —
 so a cached value is bit for bit the value a fresh computation gives. ``COMMNAV_SETUP_CACHE=off`` in the environment
 turns the cache off (the bench measures the per-run path that way).
+
+**The records the roles take.** The roles (:mod:`commnav_swarm.roles`) never see an Environment: it builds, once per
+process, the immutable records their steps read (:mod:`commnav_swarm.roles.records`: :attr:`Environment.geometry`,
+:attr:`~Environment.timeline`, :attr:`~Environment.sensing`, :attr:`~Environment.knowledge`,
+:attr:`~Environment.control` and :attr:`~Environment.channel`), and the callers above the roles (the simulator,
+the phase table, the nodes, the report) hand each step the ones it needs.
 """
 
 from __future__ import annotations
@@ -22,15 +28,17 @@ import os
 from collections import OrderedDict
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, partial
 from pathlib import Path
 from types import MappingProxyType
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import msgspec
 import numpy as np
 
 from commnav_swarm import scenario as scenario_mod
+from commnav_swarm.belief import Belief, Knowledge, bilinear, map_message
+from commnav_swarm.control.harness import Control, ObservationFrame, Shield
 from commnav_swarm.control.registry import Controller, boundary_of, load_controller
 from commnav_swarm.model import learning
 from commnav_swarm.model.channel import ChannelModel, ChannelParams
@@ -40,10 +48,8 @@ from commnav_swarm.model.navigation import NavWorld
 from commnav_swarm.model.sensing import SensingParams
 from commnav_swarm.model.target import TargetMotion, scripted_position
 from commnav_swarm.model.workspace import NoSafeDiscError, SafeDisc, safe_disc
+from commnav_swarm.roles.records import Geometry, Sensing, Timeline, frozen_array
 from commnav_swarm.scenario import Scenario, ScenarioError
-
-if TYPE_CHECKING:
-    from commnav_swarm.belief import Belief
 
 DISC_CLEARANCE_M = 0.5
 """Gap kept between the safe disc's edge and the robots, the target start and straddled obstacles."""
@@ -109,6 +115,7 @@ class Environment:
     channel: ChannelModel
     disc: SafeDisc
     prior_map: LearnedMap | None = None  # learned knowledge: the map of the site survey
+    survey: learning.SampleBank | None = None  # learned knowledge: the site survey's samples
 
     @classmethod
     def build(cls, s: Scenario, disc: SafeDisc | None = None) -> Environment:
@@ -119,9 +126,10 @@ class Environment:
         """
         channel = channel_model(s)
         threshold = s.channel.base_threshold_db
-        prior_map = None
+        prior_map = survey = None
         if s.channel.knowledge == "learned":  # the map of the site survey (commnav_swarm.belief)
-            prior_map = learning.learn(channel.params, survey_bank_of(s, channel), s.channel.learning.max_samples)
+            survey = survey_bank_of(s, channel)
+            prior_map = learning.learn(channel.params, survey, s.channel.learning.max_samples)
             believed = prior_map.maps_db[0]
             safe = prior_map.safe_mask(threshold, s.channel.learning.confidence)
         else:
@@ -129,7 +137,7 @@ class Environment:
             safe = believed > threshold
         _require_safe_start(s, channel, believed, threshold)
         if disc is not None:
-            env = cls(s, channel, disc, prior_map)
+            env = cls(s, channel, disc, prior_map, survey)
             env._require_trajectory_in_disc()
             return env
         robots = np.array([r.position_m for r in s.robots])
@@ -162,7 +170,7 @@ class Environment:
                 f"(the ring needs {ring_m + DISC_CLEARANCE_M:g} m); move the target or the robots towards the base, "
                 "or set navigation.partial_ring_ok = true to plan with a disc that cuts the ring"
             ) from None
-        env = cls(s, channel, disc, prior_map)
+        env = cls(s, channel, disc, prior_map, survey)
         env.__dict__["target_path_m"] = path_m  # the cached property's value, computed once above
         env._require_trajectory_in_disc()
         return env
@@ -172,8 +180,6 @@ class Environment:
     @cached_property
     def belief(self) -> Belief:
         """The map and disc every node starts with: the scenario's fixed map, or the survey's learned map."""
-        from commnav_swarm.belief import Belief, bilinear, map_message
-
         if self.prior_map is None:
             return Belief(0, self.disc, self.channel.believed_snr_bilinear_db)
         prior = self.prior_map
@@ -192,22 +198,86 @@ class Environment:
         return np.hypot(pts[..., 0], pts[..., 1]) < self.scenario.workspace.radius_m
 
     @cached_property
-    def learned_beliefs(self) -> dict:
-        """(version, step) → the Belief a map message gave, so a process builds each learned map once."""
-        return {}
+    def knowledge(self) -> Knowledge:
+        """The belief record: :attr:`belief`, and what the base's learner refits it with (learned knowledge)."""
+        s = self.scenario
+        path = ring_extremes_m(self.target_path_m) if self.prior_map is not None else np.zeros((0, 2))
+        return Knowledge(
+            belief=self.belief,
+            params=self.channel.params,
+            axis_m=self.channel.grid.axis_m,
+            learning=s.channel.learning,
+            threshold_db=s.channel.base_threshold_db,
+            floor_db=self.channel.receiver.floor_db(s.channel.base_threshold_db),
+            robot_starts_m=tuple(r.position_m for r in s.robots),
+            survey=self.survey,
+            find_disc=partial(_refit_disc, s, self.channel, path),
+        )
 
-    def shield_world_for(self, disc: SafeDisc) -> NavWorld:
-        """:attr:`shield_world` for a node that plans with ``disc`` (a learned map's, which changes)."""
-        if disc == self.disc or boundary_of(self.controller) == "workspace":
-            return self.shield_world
-        return NavWorld(self.obstacle_centers_m, self.obstacle_radii_m, np.array(disc.center_m), disc.radius_m)
-
-    # --- parameters of the pure models ----------------------------------------------------------------------
+    # --- the records the roles take (commnav_swarm.roles.records) ------------------------------------------
 
     @cached_property
-    def sensing(self) -> SensingParams:
+    def geometry(self) -> Geometry:
+        s = self.scenario
+        return Geometry(
+            workspace_radius_m=s.workspace.radius_m,
+            base_m=s.base.position_m,
+            robot_starts_m=tuple(r.position_m for r in s.robots),
+            robot_radii=tuple(r.radius_m for r in s.robots),
+            robot_radii_m=frozen_array([r.radius_m for r in s.robots]),
+            obstacle_discs=tuple((o.center_m[0], o.center_m[1], o.radius_m) for o in s.obstacles),
+            obstacle_centers_m=frozen_array([o.center_m for o in s.obstacles]).reshape(-1, 2),
+            obstacle_radii_m=frozen_array([o.radius_m for o in s.obstacles]),
+        )
+
+    @cached_property
+    def timeline(self) -> Timeline:
+        return Timeline(self.scenario.steps, self.scenario.dt_s, self.target_motion, self.scenario.seed)
+
+    @cached_property
+    def sensing(self) -> Sensing:
         p = self.scenario.sensing
-        return SensingParams(p.alpha, p.epsilon_m2, p.lambda_, p.sweet_spot_radius_m)
+        params = SensingParams(p.alpha, p.epsilon_m2, p.lambda_, p.sweet_spot_radius_m)
+        motion = self.target_motion
+        return Sensing(params, self.scenario.seed, motion.A, motion.Q_m2, self.prior, self.scenario.mode)
+
+    @cached_property
+    def control(self) -> Control:
+        """The controller record: the scenario's controller (:attr:`controller`), what its observations share, the
+        shield and the robots' random search."""
+        s = self.scenario
+        g = self.geometry
+        frame = ObservationFrame(
+            robots=len(s.robots),
+            dt_s=s.dt_s,
+            mode=s.mode,
+            sweet_spot_radius_m=s.sensing.sweet_spot_radius_m,
+            max_step_m=s.navigation.max_step_m,
+            workspace_radius_m=s.workspace.radius_m,
+            base_threshold_db=s.channel.base_threshold_db,
+            radii_m=g.robot_radii_m,
+            base_m=frozen_array(s.base.position_m),
+            obstacle_centers_m=g.obstacle_centers_m,
+            obstacle_radii_m=g.obstacle_radii_m,
+            belief=self.belief,
+            safe_disc_center_m=frozen_array(self.disc.center_m),
+            params=self.controller_params,
+        )
+        return Control(s.controller, self.controller, frame, self.shield, s.navigation.search_step_m, s.seed)
+
+    @cached_property
+    def shield(self) -> Shield:
+        """What the robots' safety shield guards: every obstacle and the edge of the safe disc — or of the
+        workspace, for a controller that does not keep its robots in the safe disc (``boundary = "workspace"``)."""
+        follows_disc = boundary_of(self.controller) != "workspace"
+        if follows_disc:
+            centre, radius = np.array(self.disc.center_m), self.disc.radius_m
+        else:
+            centre, radius = np.zeros(2), self.scenario.workspace.radius_m
+        world = NavWorld(self.obstacle_centers_m, self.obstacle_radii_m, centre, radius)
+        return Shield(world, self.disc, follows_disc)
+
+    # --- parameters of the pure models, for the callers above the roles --------------------------------------
 
     @cached_property
     def target_motion(self) -> TargetMotion:
@@ -220,47 +290,25 @@ class Environment:
         mean = t.prior_position_m if t.prior_position_m is not None else t.position_m
         return InfoState.from_moments(np.array(mean, dtype=float), np.eye(2) * t.prior_std_m**2)
 
-    @cached_property
+    @property
     def robot_radii_m(self) -> np.ndarray:
-        return np.array([r.radius_m for r in self.scenario.robots], dtype=float)
+        """(N,) the robots' radii (read-only; :attr:`geometry`)."""
+        return self.geometry.robot_radii_m
 
-    @cached_property
+    @property
     def robot_radii(self) -> tuple[float, ...]:
-        """Robot radii as plain floats, for per-robot arithmetic."""
-        return tuple(r.radius_m for r in self.scenario.robots)
+        """Robot radii as plain floats, for per-robot arithmetic (:attr:`geometry`)."""
+        return self.geometry.robot_radii
 
-    @cached_property
-    def obstacle_discs(self) -> list[tuple[float, float, float]]:
-        """(x, y, radius) of every obstacle, as plain floats."""
-        return [(o.center_m[0], o.center_m[1], o.radius_m) for o in self.scenario.obstacles]
-
-    @cached_property
+    @property
     def obstacle_centers_m(self) -> np.ndarray:
-        return np.array([o.center_m for o in self.scenario.obstacles], dtype=float).reshape(-1, 2)
+        """(M, 2) the obstacles' centres (read-only; :attr:`geometry`)."""
+        return self.geometry.obstacle_centers_m
 
-    @cached_property
+    @property
     def obstacle_radii_m(self) -> np.ndarray:
-        return np.array([o.radius_m for o in self.scenario.obstacles], dtype=float)
-
-    @cached_property
-    def observation_constants(self) -> Mapping[str, np.ndarray]:
-        """Read-only arrays every :class:`~commnav_swarm.control.observation.Observation` of this run shares (robot
-        radii, the base, the safe disc's centre, the obstacles), built once instead of copied per call."""
-
-        def frozen(a: Any) -> np.ndarray:
-            out = np.array(a, dtype=float)
-            out.flags.writeable = False
-            return out
-
-        return MappingProxyType(
-            {
-                "radii_m": frozen(self.robot_radii_m),
-                "base_m": frozen(self.scenario.base.position_m),
-                "safe_disc_center_m": frozen(self.disc.center_m),
-                "obstacle_centers_m": frozen(self.obstacle_centers_m),
-                "obstacle_radii_m": frozen(self.obstacle_radii_m),
-            }
-        )
+        """(M,) the obstacles' radii (read-only; :attr:`geometry`)."""
+        return self.geometry.obstacle_radii_m
 
     @cached_property
     def controller(self) -> Controller:
@@ -273,16 +321,6 @@ class Environment:
         ``[controller_params]``."""
         nav = msgspec.structs.asdict(self.scenario.navigation)
         return MappingProxyType({**nav, **self.scenario.controller_params})
-
-    @cached_property
-    def shield_world(self) -> NavWorld:
-        """What the robots' safety shield guards: every obstacle and the edge of the safe disc — or of the workspace,
-        for a controller that does not keep its robots in the safe disc (``boundary = "workspace"``)."""
-        if boundary_of(self.controller) == "workspace":
-            centre, radius = np.zeros(2), self.scenario.workspace.radius_m
-        else:
-            centre, radius = np.array(self.disc.center_m), self.disc.radius_m
-        return NavWorld(self.obstacle_centers_m, self.obstacle_radii_m, centre, radius)
 
     @cached_property
     def target_path_m(self) -> np.ndarray:
@@ -357,11 +395,14 @@ def disc_in(
     return found
 
 
-def find_disc(env: Environment, safe: np.ndarray, required: tuple) -> SafeDisc:
-    """A learned map's disc: the largest one in ``safe`` holding every robot and the ring, else every robot and the
-    target's path (a learned map need not confirm the ring, see :meth:`Environment.build`); raises
+def _refit_disc(
+    s: Scenario, channel: ChannelModel, path_m: np.ndarray, safe: np.ndarray, robots_m: np.ndarray
+) -> SafeDisc:
+    """A learned map's disc (:attr:`Knowledge.find_disc <commnav_swarm.belief.Knowledge>`): the largest one in
+    ``safe`` holding every robot at ``robots_m`` and the ring around the extremes ``path_m`` of the target's path,
+    else every robot and that path (a learned map need not confirm the ring, see :meth:`Environment.build`); raises
     NoSafeDiscError."""
-    return disc_in(env.scenario, env.channel, safe, list(required), cache=False)
+    return disc_in(s, channel, safe, list(required_discs(s, robots_m, path_m)), cache=False)
 
 
 def survey_bank_of(s: Scenario, channel: ChannelModel) -> learning.SampleBank:

@@ -367,8 +367,10 @@ def believed_maps(h: History, every: bool = True) -> list[tuple[int, np.ndarray]
     from commnav_swarm.belief import learned_belief
 
     chosen = h.maps if every or len(h.maps) < 3 else [h.maps[0], h.maps[-1]]
+    knowledge = env.knowledge
     return [
-        (m.step, env.belief_map_db if m.version == 0 else learned_belief(env, m).learned.maps_db[0]) for m in chosen
+        (m.step, env.belief_map_db if m.version == 0 else learned_belief(knowledge, m).learned.maps_db[0])
+        for m in chosen
     ]
 
 

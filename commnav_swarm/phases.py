@@ -38,7 +38,8 @@ Output = tuple[str, Message]
 @dataclass(slots=True)
 class StepContext:
     """What a step function may read besides its role's state and its inputs (read only; not frozen because a
-    frozen dataclass costs a microsecond more to build, and a step builds one per node and phase)."""
+    frozen dataclass costs a microsecond more to build, and a step builds one per node and phase). ``env`` holds
+    the run's records (:mod:`commnav_swarm.roles.records`); each step function hands its role the ones it reads."""
 
     env: Environment
     keys: Keys
@@ -78,7 +79,7 @@ class Phase:
 
 
 def _tick(ctx: StepContext, w: world.WorldState, _inputs: list[Message]) -> tuple[world.WorldState, list[Output]]:
-    tick = world.tick(w, ctx.env)
+    tick = world.tick(w, ctx.env.timeline)
     if ctx.wall is not None:
         tick = msgspec.structs.replace(tick, wall_time_s=ctx.wall[0], period_s=ctx.wall[1])
     return w, [(ctx.keys.tick, tick)]
@@ -89,7 +90,8 @@ def _sense(ctx: StepContext, s: robot.RobotState, _inputs: list[Message]) -> tup
     if ctx.late_ok:  # the world keeps a robot whose report came late where it last knew it: adopt that position
         position = dict(zip(ctx.tick.robots, ctx.tick.positions_m, strict=True))[s.robot]
         s = dataclasses.replace(s, position_m=position)
-    s, packets = robot.sense(s, ctx.tick, ctx.env)
+    env = ctx.env
+    s, packets = robot.sense(s, ctx.tick, env.sensing, env.geometry)
     return s, [(ctx.keys.tx(ctx.me), outbox(ctx.step, ctx.me, SENSE, packets))]
 
 
@@ -110,19 +112,19 @@ def _routed(ctx: StepContext, routed: channel.Routed) -> list[Output]:
 
 def _route_up(ctx: StepContext, _held: Any, outboxes: list[Message]) -> tuple[Any, list[Output]]:
     assert ctx.tick is not None
-    up = channel.route_up(outboxes, ctx.tick, ctx.env)  # type: ignore[arg-type]  # the phase's inputs are Outboxes
+    up = channel.route_up(outboxes, ctx.tick, ctx.env.channel)  # type: ignore[arg-type]  # the phase's inputs are Outboxes
     return up.held, _routed(ctx, up)
 
 
 def _route_down(ctx: StepContext, held: Any, outboxes: list[Message]) -> tuple[Any, list[Output]]:
     assert ctx.tick is not None
-    down = channel.route_down(outboxes, ctx.tick, ctx.env, held or {})  # type: ignore[arg-type]
+    down = channel.route_down(outboxes, ctx.tick, ctx.env.channel, held or {})  # type: ignore[arg-type]
     return {}, _routed(ctx, down)
 
 
 def _route_now(ctx: StepContext, box: Message) -> list[Output]:
     assert ctx.tick is not None and isinstance(box, Outbox)
-    return _routed(ctx, channel.route_now(box, ctx.tick, ctx.env))
+    return _routed(ctx, channel.route_now(box, ctx.tick, ctx.env.channel))
 
 
 def _packets(inboxes: list[Message], me: str) -> list[Packet]:
@@ -130,7 +132,9 @@ def _packets(inboxes: list[Message], me: str) -> list[Packet]:
 
 
 def _fuse(ctx: StepContext, b: base.BaseState, inboxes: list[Message]) -> tuple[base.BaseState, list[Output]]:
-    b, estimate, downlink = base.step(b, ctx.step, _packets(inboxes, ctx.me), ctx.env)
+    env = ctx.env
+    inbox = _packets(inboxes, ctx.me)
+    b, estimate, downlink = base.step(b, ctx.step, inbox, env.sensing, env.channel, env.control, env.knowledge)
     out: list[Output] = [(ctx.keys.tx(BASE), outbox(ctx.step, BASE, FUSE, downlink)), (ctx.keys.estimate, estimate)]
     if b.published is not None:  # the outbox first: the proxy waits for it
         out.append((ctx.keys.map, b.published))
@@ -139,13 +143,14 @@ def _fuse(ctx: StepContext, b: base.BaseState, inboxes: list[Message]) -> tuple[
 
 def _act(ctx: StepContext, s: robot.RobotState, inboxes: list[Message]) -> tuple[robot.RobotState, list[Output]]:
     assert ctx.tick is not None
-    s, report = robot.act(s, ctx.tick, _packets(inboxes, ctx.me), ctx.env)
+    env = ctx.env
+    s, report = robot.act(s, ctx.tick, _packets(inboxes, ctx.me), env.control, env.geometry, env.knowledge)
     return s, [(ctx.keys.report(s.robot), report)]
 
 
 def _advance(ctx: StepContext, w: world.WorldState, reports: list[Message]) -> tuple[world.WorldState, list[Output]]:
     by_robot = {r.robot: r for r in reports if isinstance(r, RobotReport)}
-    return world.advance(w, by_robot, ctx.env, keep_missing=ctx.late_ok), []
+    return world.advance(w, by_robot, ctx.env.timeline, keep_missing=ctx.late_ok), []
 
 
 # --- the tables ------------------------------------------------------------------------------------------------
@@ -178,15 +183,15 @@ def start_robot(env: Environment, me: str) -> robot.RobotState:
     """A robot's state before step 0 (its node name is its index)."""
     j = node_robot(me)
     assert j is not None
-    return robot.start(env, j)
+    return robot.start(env.geometry, env.sensing, j)
 
 
 def start_world(env: Environment, _me: str) -> world.WorldState:
-    return world.start(env)
+    return world.start(env.geometry, env.timeline)
 
 
 def start_base(env: Environment, _me: str) -> base.BaseState:
-    return base.start(env)
+    return base.start(env.sensing, env.knowledge, env.geometry)
 
 
 def start_channel(_env: Environment, _me: str) -> dict[str, Any]:

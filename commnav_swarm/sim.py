@@ -74,5 +74,5 @@ def _run(scenario: Scenario, env: Environment, keys: Keys, bus: MemoryBus, build
                 robots = [robot_node(j) for j in tick.robots]
                 for ctx in context.values():
                     ctx.tick = tick
-    bus.publish(keys.event(WORLD), world.run_complete(env))  # as the world process does: the run ends at K·dt
+    bus.publish(keys.event(WORLD), world.run_complete(env.timeline))  # as the world process does: the run ends at K·dt
     return builder.finish()

@@ -39,7 +39,7 @@ def test_paper_nf_is_the_default_and_moves_towards_the_ring() -> None:
 def observation(controlled: tuple[int, ...]) -> Observation:
     scn, env = prepared("fig3")
     positions = {j: r.position_m for j, r in enumerate(scn.robots)}
-    return harness.observe(env, 0, controlled, positions, env.prior, controlled)
+    return harness.observe(env.control.frame, 0, controlled, positions, env.prior, controlled)
 
 
 def test_the_observation_is_read_only_and_carries_units() -> None:
@@ -54,7 +54,9 @@ def test_the_observation_is_read_only_and_carries_units() -> None:
 def test_a_misbehaving_controller_is_one_error_naming_it(attr: str, message: str) -> None:
     scn, env = prepared("fig3", f"controller={BAD}:{attr}")
     with pytest.raises(ControllerError, match=message) as caught:
-        harness.plan(env, harness.observe(env, 0, (0,), {0: scn.robots[0].position_m}, env.prior, (0,)))
+        control = env.control
+        obs = harness.observe(control.frame, 0, (0,), {0: scn.robots[0].position_m}, env.prior, (0,))
+        harness.plan(control.controller, obs, control.shield, control.name)
     assert attr in str(caught.value)
 
 

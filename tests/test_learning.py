@@ -102,7 +102,7 @@ def test_no_robot_is_ever_outside_the_disc_it_plans_with() -> None:
     s, env = learned("fig4", "steps=150", "channel.learning.update_every=10")
     h = sim.run(s, env)
     for m in h.maps:
-        disc = learned_belief(env, m).disc
+        disc = learned_belief(env.knowledge, m).disc
         for j in range(h.robots):
             assert holds(disc, tuple(h.positions_m[m.step + 1, j]), env.robot_radii[j]), (m.version, j)
     assert summary(h).min_clearance_m > 0
@@ -110,15 +110,17 @@ def test_no_robot_is_ever_outside_the_disc_it_plans_with() -> None:
 
 def test_a_disc_that_would_leave_a_robot_outside_is_not_adopted() -> None:
     s, env = learned("fig4")
-    learner = MapLearner.start(env)
+    learner = MapLearner.start(env.knowledge)
     before = learner.belief.disc
-    learner.known_m[0] = (45.0, 5.0)  # behind the east wall: no safe disc can hold it
-    msg = learner.refit(s.channel.learning.update_every)
+    starts = dict(enumerate(r.position_m for r in s.robots))
+    outside = dataclasses.replace(learner, known_m={**starts, 0: (45.0, 5.0)})  # behind the east wall: no disc holds it
+    refitted, msg = outside.refit(s.channel.learning.update_every)
     assert msg is not None and msg.version == 1
-    assert learned_belief(env, msg).disc == before  # kept until every robot is inside a new one
-    learner.known_m[0] = s.robots[0].position_m
-    again = learner.refit(2 * s.channel.learning.update_every)
-    assert again is not None and holds(learned_belief(env, again).disc, s.robots[0].position_m, 2.0)
+    assert learned_belief(env.knowledge, msg).disc == before  # kept until every robot is inside a new one
+    back = dataclasses.replace(refitted, known_m=starts)
+    _, again = back.refit(2 * s.channel.learning.update_every)
+    assert again is not None and again.version == 2
+    assert holds(learned_belief(env.knowledge, again).disc, s.robots[0].position_m, 2.0)
 
 
 def _tick(s: scenario.Scenario, k: int) -> Tick:
@@ -128,35 +130,35 @@ def _tick(s: scenario.Scenario, k: int) -> Tick:
 
 def test_a_robot_plans_with_the_latest_map_it_received_and_keeps_its_own_when_one_is_lost() -> None:
     s, env = learned("fig8")
-    learner = MapLearner.start(env)
-    msg = learner.refit(s.channel.learning.update_every)
+    _, msg = MapLearner.start(env.knowledge).refit(s.channel.learning.update_every)
     assert msg is not None
-    state = robot.start(env, 1)
+    state = robot.start(env.geometry, env.sensing, 1)
     tick = _tick(s, msg.step)
-    state, _ = robot.sense(state, tick, env)
+    state, _ = robot.sense(state, tick, env.sensing, env.geometry)
+    records = (env.control, env.geometry, env.knowledge)
     copy = msgspec.structs.replace(msg, robot=1)
-    got, _ = robot.act(state, tick, [Packet(BASE, robot_node(1), copy, 12.0)], env)
+    got, _ = robot.act(state, tick, [Packet(BASE, robot_node(1), copy, 12.0)], *records)
     assert got.belief is not None and got.belief.version == 1
-    lost, _ = robot.act(state, tick, [], env)  # the proxy dropped it: the map of the start stays
+    lost, _ = robot.act(state, tick, [], *records)  # the proxy dropped it: the map of the start stays
     assert lost.belief is None
     elsewhere = msgspec.structs.replace(copy, disc_center_m=(40.0, 40.0), disc_radius_m=5.0, version=2)
-    kept, _ = robot.act(got, tick, [Packet(BASE, robot_node(1), elsewhere, 12.0)], env)
+    kept, _ = robot.act(got, tick, [Packet(BASE, robot_node(1), elsewhere, 12.0)], *records)
     assert kept.belief is got.belief  # its disc does not hold the robot: not adopted
     other = msgspec.structs.replace(msg, robot=2)
-    ignored, _ = robot.act(state, tick, [Packet(BASE, robot_node(1), other, 12.0)], env)
+    ignored, _ = robot.act(state, tick, [Packet(BASE, robot_node(1), other, 12.0)], *records)
     assert ignored.belief is None  # a copy for another robot is not this robot's map
 
 
 def test_map_packets_go_through_the_proxy_and_can_be_dropped() -> None:
     s, env = learned("fig8")
-    b = base.start(env)
+    b = base.start(env.sensing, env.knowledge, env.geometry)
     k = s.channel.learning.update_every
     tick = Tick(step=k, sender="world", t_s=0.0, target_m=s.target.position_m, robots=(0, 1, 2, 3),
                 positions_m=((-26.0, -3.0), (-19.0, -3.0), (-26.0, 4.0), (45.0, 5.0)))  # fmt: skip
-    b, _, downlink = base.step(b, k, [], env)
+    b, _, downlink = base.step(b, k, [], env.sensing, env.channel, env.control, env.knowledge)
     assert b.published is not None and b.published.version == 1
     assert sorted(p.dst for p in downlink) == [robot_node(j) for j in range(4)]
-    routed = channel.route_down([_outbox(k, downlink)], tick, env, {})
+    routed = channel.route_down([_outbox(k, downlink)], tick, env.channel, {})
     decisions = {d.dst: d for d in routed.decisions.decisions}
     assert {d.kind for d in decisions.values()} == {"map"}
     assert not decisions["3"].delivered and routed.inboxes["3"].packets == ()  # far behind a wall: lost

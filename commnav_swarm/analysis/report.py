@@ -249,7 +249,7 @@ def plot_learned_maps(h: History, title: str | None = None) -> Figure:
         from commnav_swarm.belief import learned_belief
 
         last = h.maps[-1] if h.maps else None
-        model = env.prior_map if last is None or last.version == 0 else learned_belief(env, last).learned
+        model = env.prior_map if last is None or last.version == 0 else learned_belief(env.knowledge, last).learned
         mean, sigma = model.maps_db
         panels.append((mean, f"learned, step {last.step if last else 0} (version {last.version if last else 0})"))
     columns = len(panels) + (sigma is not None)  # the figure as wide as its panels: no empty gap

@@ -9,25 +9,79 @@ the caller knows (the check the safety shield applies, :func:`commnav_swarm.mode
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
 from commnav_swarm.control.observation import Observation
-from commnav_swarm.control.registry import ControllerError
+from commnav_swarm.control.registry import Controller, ControllerError
 from commnav_swarm.model import navigation as nav
+from commnav_swarm.model.navigation import NavWorld
 from commnav_swarm.model.workspace import SafeDisc
 
 if TYPE_CHECKING:
     from commnav_swarm.belief import Belief
-    from commnav_swarm.environment import Environment
     from commnav_swarm.model.filter import InfoState
 
 Point = tuple[float, float]
 
 
+@dataclass(frozen=True, slots=True)
+class Shield:
+    """What the robots' safety shield guards: every obstacle and the edge of the run's safe disc — or of the
+    workspace, for a controller that does not keep its robots in the safe disc (``boundary = "workspace"``)."""
+
+    world: NavWorld  # the run's: the obstacles and the boundary of the disc the run starts with
+    disc: SafeDisc  # that disc
+    follows_disc: bool  # the boundary is the safe disc's, so a node planning with a learned disc is kept in that one
+
+    def world_for(self, disc: SafeDisc) -> NavWorld:
+        """The world a node that plans with ``disc`` (a learned map's, which changes) is shielded in."""
+        if disc == self.disc or not self.follows_disc:
+            return self.world
+        w = self.world
+        return NavWorld(w.obstacle_centers_m, w.obstacle_radii_m, np.array(disc.center_m), disc.radius_m)
+
+
+@dataclass(frozen=True, slots=True)
+class ObservationFrame:
+    """What every :class:`Observation` of a run shares: the scenario's constants, read-only arrays built once
+    (robot radii, the base, the obstacles, the start disc's centre) and the map and disc the run starts with."""
+
+    robots: int
+    dt_s: float
+    mode: Literal["centralized", "decentralized"]
+    sweet_spot_radius_m: float
+    max_step_m: float
+    workspace_radius_m: float
+    base_threshold_db: float
+    radii_m: np.ndarray
+    base_m: np.ndarray
+    obstacle_centers_m: np.ndarray
+    obstacle_radii_m: np.ndarray
+    belief: Belief  # the map and disc every node starts with (a caller's own, if it has one, overrides it)
+    safe_disc_center_m: np.ndarray  # the centre of that belief's disc
+    params: Mapping[str, Any]  # obs.params: the [navigation] table overlaid with [controller_params]
+
+
+@dataclass(frozen=True, slots=True)
+class Control:
+    """The controller record of a run: the scenario's controller, loaded once per process (it may keep state from
+    step to step), the name it is named by in errors, what its observations share, the safety shield, and the
+    random search of a centralized robot that received no control (its step length and the run's seed)."""
+
+    name: str
+    controller: Controller
+    frame: ObservationFrame
+    shield: Shield
+    search_step_m: float
+    seed: int
+
+
 def observe(
-    env: Environment,
+    frame: ObservationFrame,
     step: int,
     controlled: tuple[int, ...],
     positions_m: dict[int, Point],
@@ -39,21 +93,19 @@ def observe(
     """The Observation of a caller that knows ``positions_m`` (robot → q_j[k]) and estimates the target as
     ``estimate``; ``radii_m`` overrides the scenario's radii (a robot takes its neighbours' from their beacons);
     ``belief``: the caller's map and safe disc, if they are not the run's fixed ones (a learned map)."""
-    s = env.scenario
-    b = env.belief if belief is None else belief
-    const = env.observation_constants
-    rows: list = [_UNKNOWN] * len(s.robots)
+    b = frame.belief if belief is None else belief
+    rows: list = [_UNKNOWN] * frame.robots
     for j, p in positions_m.items():
         rows[j] = p
-    radii = const["radii_m"]
+    radii = frame.radii_m
     if radii_m:
         radii = radii.copy()
         for j, r in radii_m.items():
             radii[j] = r
     return Observation(
         step=step,
-        dt_s=s.dt_s,
-        mode=s.mode,
+        dt_s=frame.dt_s,
+        mode=frame.mode,
         controlled=tuple(int(j) for j in controlled),
         known=tuple(sorted(positions_m)),
         connected=tuple(connected),
@@ -61,18 +113,18 @@ def observe(
         radii_m=radii,
         target_estimate_m=np.array(estimate.mean_m),
         target_covariance_m2=np.array(estimate.cov_m2),
-        sweet_spot_radius_m=s.sensing.sweet_spot_radius_m,
-        max_step_m=s.navigation.max_step_m,
-        base_m=const["base_m"],
-        safe_disc_center_m=const["safe_disc_center_m"] if b.disc == env.disc else np.array(b.disc.center_m),
+        sweet_spot_radius_m=frame.sweet_spot_radius_m,
+        max_step_m=frame.max_step_m,
+        base_m=frame.base_m,
+        safe_disc_center_m=frame.safe_disc_center_m if b.disc == frame.belief.disc else np.array(b.disc.center_m),
         safe_disc_radius_m=b.disc.radius_m,
         safe_disc_obstacles=b.disc.obstacles_inside,
-        workspace_radius_m=s.workspace.radius_m,
-        obstacle_centers_m=const["obstacle_centers_m"],
-        obstacle_radii_m=const["obstacle_radii_m"],
-        base_threshold_db=s.channel.base_threshold_db,
+        workspace_radius_m=frame.workspace_radius_m,
+        obstacle_centers_m=frame.obstacle_centers_m,
+        obstacle_radii_m=frame.obstacle_radii_m,
+        base_threshold_db=frame.base_threshold_db,
         believed_snr_db=b.snr_db,
-        params=env.controller_params,
+        params=frame.params,
     )
 
 
@@ -80,10 +132,9 @@ _UNKNOWN = (float("nan"), float("nan"))
 """The position row of a robot the caller does not know."""
 
 
-def plan(env: Environment, obs: Observation) -> np.ndarray | None:
-    """The controlled robots' steps (rows in ``obs.controlled`` order), or None: no control this step."""
-    name = env.scenario.controller
-    controller = env.controller  # outside the try: a controller that cannot be loaded is a UsageError, not its own
+def plan(controller: Controller, obs: Observation, shield: Shield, name: str) -> np.ndarray | None:
+    """The controlled robots' steps (rows in ``obs.controlled`` order), or None: no control this step. ``shield``:
+    what the steps are checked against (for the disc ``obs`` plans with); ``name``: the controller's, for errors."""
     try:
         raw = controller.controls(obs)
     except ControllerError:
@@ -103,7 +154,7 @@ def plan(env: Environment, obs: Observation) -> np.ndarray | None:
         raise ControllerError(f"controller {name!r} returned a step that is not finite: {u.tolist()}")
     u = np.array([nav.saturated(ux, uy, obs.max_step_m) for ux, uy in u.tolist()], dtype=float).reshape(-1, 2)
     disc = SafeDisc(tuple(obs.safe_disc_center_m.tolist()), obs.safe_disc_radius_m, obs.safe_disc_obstacles)
-    world = env.shield_world_for(disc)
+    world = shield.world_for(disc)
     known = np.asarray(obs.known, dtype=np.intp)
     q = np.asarray(obs.positions_m)
     controlled = np.asarray(obs.controlled, dtype=np.intp)

@@ -212,24 +212,32 @@ def fit_variogram(
 # --- samples ----------------------------------------------------------------------------------------------------
 
 
+_EMPTY_CELL = (0.0, 0.0, 0.0, 0.0)
+
+
 @dataclass
 class SampleBank:
     """Every SNR sample the base holds, aggregated per map cell: count, Σx, Σy, Σ SNR (dB) — in insertion order of
     the cells, so that any process that adds the same samples in the same order holds the same bank."""
 
     grid: Grid
-    cells: dict[tuple[int, int], list[float]] = field(default_factory=dict)
+    cells: dict[tuple[int, int], tuple[float, float, float, float]] = field(default_factory=dict)
 
     def add(self, points_m: np.ndarray, snr_db: np.ndarray) -> None:
+        """Add samples to this bank in place (building a bank no one else holds yet; see :meth:`added`)."""
+        self.cells = self.added(points_m, snr_db).cells
+
+    def added(self, points_m: np.ndarray, snr_db: np.ndarray) -> SampleBank:
+        """A new bank holding these samples too, this one unchanged (copy-on-write: the cell table is copied, and
+        the cells the samples fall in get new sums; the sums of the others are shared, and never changed)."""
+        cells = dict(self.cells)
         pts = np.atleast_2d(np.asarray(points_m, dtype=float))
         rows, cols = self.grid.cell_index(pts)
         for r, c, p, y in zip(rows.tolist(), cols.tolist(), pts.tolist(), np.asarray(snr_db, float).tolist(),
                               strict=True):  # fmt: skip
-            cell = self.cells.setdefault((r, c), [0.0, 0.0, 0.0, 0.0])
-            cell[0] += 1.0
-            cell[1] += p[0]
-            cell[2] += p[1]
-            cell[3] += y
+            n, sx, sy, sv = cells.get((r, c), _EMPTY_CELL)
+            cells[(r, c)] = (n + 1.0, sx + p[0], sy + p[1], sv + y)
+        return SampleBank(self.grid, cells)
 
     @property
     def total(self) -> int:

@@ -190,7 +190,7 @@ class Roster:
         """The world's run: wait for the swarm, then every step (readmissions first), then the end of the run."""
         node, rt = self.node, self.node.rt
         present = self.wait_for_swarm()
-        node.state = world.start(node.env, present)
+        node.state = world.start(node.env.geometry, node.env.timeline, present)
         rt.log.info("starting %d steps with robots %s (%s clock)", node.scn.steps, present, node.opts.clock)
         node.clock.begin()
         for k in range(node.scn.steps):
@@ -198,7 +198,7 @@ class Roster:
             self.readmit()
             node.run_step(k)
         self.done = True
-        rt.publish(rt.keys.event(WORLD), world.run_complete(node.env))
+        rt.publish(rt.keys.event(WORLD), world.run_complete(node.env.timeline))
         rt.log.info("run complete")
         node.settle()  # reports still on the way (late ones in real time) are relayed to the recorder on close
         return 0

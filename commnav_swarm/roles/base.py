@@ -18,22 +18,25 @@ from dataclasses import dataclass, field
 import msgspec
 import numpy as np
 
-from commnav_swarm.belief import Belief, MapLearner
+from commnav_swarm.belief import Belief, Knowledge, MapLearner
 from commnav_swarm.control import harness
-from commnav_swarm.environment import Environment
 from commnav_swarm.keys import BASE, robot_node
 from commnav_swarm.messages import Control, Estimate, LocalEstimate, MapEstimate, Measurement
 from commnav_swarm.model import comm_noise
 from commnav_swarm.model import filter as info_filter
+from commnav_swarm.model.channel import ChannelModel
 from commnav_swarm.model.filter import ChannelFilterFusion, InfoState
 from commnav_swarm.model.sensing import noise_covariance
 from commnav_swarm.packet import Packet
+from commnav_swarm.roles import records
+from commnav_swarm.roles.records import Geometry, Sensing
 
 
 @dataclass(frozen=True, slots=True)
 class BaseState:
     """The base's estimate after the last step: a plain IF (centralized) or channel-filter fusion; with learned
-    knowledge its learner, the controls it sent last step and the map it published this step (None: none)."""
+    knowledge its learner (an immutable value: a step returns the state with the new one), the controls it sent
+    last step and the map it published this step (None: none)."""
 
     estimate: InfoState
     fusion: ChannelFilterFusion | None
@@ -42,40 +45,51 @@ class BaseState:
     published: MapEstimate | None = None
 
 
-def start(env: Environment) -> BaseState:
-    learner = MapLearner.start(env) if env.scenario.channel.knowledge == "learned" else None
+def start(sensing: Sensing, knowledge: Knowledge, geometry: Geometry) -> BaseState:
+    """The base before step 0: the common prior; decentralized, a channel filter per robot; learned knowledge,
+    the learner holding the site survey."""
+    learner = MapLearner.start(knowledge) if knowledge.survey is not None else None
     fusion = None
-    if env.scenario.mode == "decentralized":
-        fusion = ChannelFilterFusion.start(env.prior, len(env.scenario.robots))
-    return BaseState(env.prior, fusion, learner)
+    if sensing.mode == "decentralized":
+        fusion = ChannelFilterFusion.start(sensing.prior, geometry.robots)
+    return BaseState(sensing.prior, fusion, learner)
 
 
-def belief_of(s: BaseState, env: Environment) -> Belief:
+def belief_of(s: BaseState, knowledge: Knowledge) -> Belief:
     """The map and disc the base plans with."""
-    return env.belief if s.learner is None else s.learner.belief
+    return knowledge.belief if s.learner is None else s.learner.belief
 
 
-def _learn(s: BaseState, k: int, inbox: list[Packet], env: Environment) -> tuple[MapEstimate | None, list[Packet]]:
-    """Feed step k's uplinks to the learner; at a refit step, the new map and its copies for every robot."""
+def _learn(
+    s: BaseState, k: int, inbox: list[Packet], robots: int
+) -> tuple[MapLearner | None, MapEstimate | None, list[Packet]]:
+    """Feed step k's uplinks to the learner: the new learner; at a refit step, the new map and its copies for every
+    robot."""
     if s.learner is None:
-        return None, []
+        return None, None, []
     arrived = {
         p.msg.robot: (p.msg.position_m, p.snr_db) for p in inbox if isinstance(p.msg, Measurement | LocalEstimate)
     }
-    s.learner.observe(k, arrived, s.sent_m)
-    msg = s.learner.refit(k)
+    learner, msg = s.learner.observe(k, arrived, s.sent_m).refit(k)
     if msg is None:  # the map of the start goes on the map key with step 0 (every node built it already)
-        return (s.learner.belief.message if k == 0 else None), []
-    copies = [
-        Packet(BASE, robot_node(j), msgspec.structs.replace(msg, robot=j)) for j in range(len(env.scenario.robots))
-    ]
-    return msg, copies
+        return learner, (learner.belief.message if k == 0 else None), []
+    copies = [Packet(BASE, robot_node(j), msgspec.structs.replace(msg, robot=j)) for j in range(robots)]
+    return learner, msg, copies
 
 
-def step(s: BaseState, k: int, inbox: list[Packet], env: Environment) -> tuple[BaseState, Estimate, list[Packet]]:
-    """Fuse step k's delivered uplinks; return the new state, the Estimate to publish and the downlink packets."""
-    A, Q = env.target_motion.A, env.target_motion.Q_m2
-    published, maps = _learn(s, k, inbox, env)
+def step(
+    s: BaseState,
+    k: int,
+    inbox: list[Packet],
+    sensing: Sensing,
+    channel: ChannelModel,
+    control: records.Control,
+    knowledge: Knowledge,
+) -> tuple[BaseState, Estimate, list[Packet]]:
+    """Fuse step k's delivered uplinks; return the new state (with the learner's new value), the Estimate to
+    publish and the downlink packets."""
+    A, Q = sensing.A, sensing.Q_m2
+    learner, published, maps = _learn(s, k, inbox, control.frame.robots)
     if s.fusion is not None:
         posteriors = {
             p.msg.robot: InfoState(np.asarray(p.msg.y), np.asarray(p.msg.Y))
@@ -83,7 +97,7 @@ def step(s: BaseState, k: int, inbox: list[Packet], env: Environment) -> tuple[B
             if isinstance(p.msg, LocalEstimate)
         }
         fusion = info_filter.fuse_channel_filters(s.fusion, k, A, Q, posteriors)
-        state = BaseState(fusion.fused, fusion, s.learner, {}, published)
+        state = BaseState(fusion.fused, fusion, learner, {}, published)
         return state, _estimate(k, fusion.fused, tuple(sorted(posteriors))), maps
 
     packets = {p.msg.robot: p for p in inbox if isinstance(p.msg, Measurement)}
@@ -95,25 +109,27 @@ def step(s: BaseState, k: int, inbox: list[Packet], env: Environment) -> tuple[B
         (
             np.asarray(arrived[j].z_m),
             comm_noise.measurement_covariance_m2(
-                noise_covariance(np.asarray(arrived[j].position_m), x_pred, env.sensing), link_noise_m2(packets[j], env)
+                noise_covariance(np.asarray(arrived[j].position_m), x_pred, sensing.params),
+                link_noise_m2(packets[j], channel),
             ),
         )
         for j in connected
     ]
     posterior = info_filter.update(predicted, measurements)
-    downlink = _controls(k, posterior, arrived, env, belief_of(s, env))
-    sent = {p.msg.robot: p.msg.u_m for p in downlink} if s.learner is not None else {}
-    state = BaseState(posterior, None, s.learner, sent, published)
+    belief = knowledge.belief if learner is None else learner.belief
+    downlink = _controls(k, posterior, arrived, control, belief)
+    sent = {p.msg.robot: p.msg.u_m for p in downlink} if learner is not None else {}
+    state = BaseState(posterior, None, learner, sent, published)
     return state, _estimate(k, posterior, connected), downlink + maps
 
 
-def link_noise_m2(p: Packet, env: Environment) -> float:
+def link_noise_m2(p: Packet, channel: ChannelModel) -> float:
     """σ_c² of a received packet's content, from the SNR the receiver measured (0 for an exact packet)."""
-    return 0.0 if p.snr_db is None else env.channel.receiver.noise_variance_m2(p.snr_db)
+    return 0.0 if p.snr_db is None else channel.receiver.noise_variance_m2(p.snr_db)
 
 
 def _controls(
-    k: int, posterior: InfoState, arrived: dict[int, Measurement], env: Environment, belief: Belief
+    k: int, posterior: InfoState, arrived: dict[int, Measurement], control: records.Control, belief: Belief
 ) -> list[Packet]:
     """u_j for every j in N_b[k] from the scenario's controller (``paper-nf``: Eq. 17 at x̂[k|k]); the base knows
     the positions of the robots whose measurement arrived, and only those."""
@@ -121,8 +137,8 @@ def _controls(
         return []
     connected = tuple(sorted(arrived))
     positions = {j: m.position_m for j, m in arrived.items()}
-    obs = harness.observe(env, k, connected, positions, posterior, connected, belief=belief)
-    u = harness.plan(env, obs)
+    obs = harness.observe(control.frame, k, connected, positions, posterior, connected, belief=belief)
+    u = harness.plan(control.controller, obs, control.shield, control.name)
     if u is None:  # the controller chose not to control this step: the robots search
         return []
     return [

@@ -18,10 +18,10 @@ from dataclasses import dataclass, field
 import msgspec
 import numpy as np
 
-from commnav_swarm.environment import Environment
 from commnav_swarm.keys import BASE, BROADCAST, CHANNEL, node_robot, robot_node
 from commnav_swarm.messages import Addressed, Inbox, LinkBatch, LinkDecision, Measurement, Outbox, Tick
 from commnav_swarm.model import comm_noise
+from commnav_swarm.model.channel import ChannelModel
 from commnav_swarm.packet import Packet, node_code
 from commnav_swarm.protocol.names import ROUTE_DOWN, ROUTE_NOW, ROUTE_UP
 
@@ -63,83 +63,83 @@ def routable(p: Packet, tick: Tick) -> bool:
     return p.src != p.dst and ok(p.src) and ok(p.dst) and (p.src == BASE) + (p.dst == BASE) <= 1
 
 
-def route(packets: list[Packet], tick: Tick, env: Environment) -> list[tuple[Packet, LinkDecision]]:
+def route(packets: list[Packet], tick: Tick, channel: ChannelModel) -> list[tuple[Packet, LinkDecision]]:
     """Decide every (already expanded, routable) packet of one phase; decisions in input order."""
     positions = dict(zip(tick.robots, tick.positions_m, strict=True))
     k = tick.step
-    params = env.channel.params
+    params = channel.params
     out: list[tuple[Packet, LinkDecision] | None] = [None] * len(packets)
 
     base_idx = [i for i, p in enumerate(packets) if BASE in (p.src, p.dst)]
     if base_idx:
         robots = [_robot_end(packets[i]) for i in base_idx]
-        mean, snr = env.channel.base_snr_db(robots, np.array([positions[j] for j in robots]), k)
+        mean, snr = channel.base_snr_db(robots, np.array([positions[j] for j in robots]), k)
         for n, i in enumerate(base_idx):
-            out[i] = (packets[i], _decision(packets[i], k, mean[n], snr[n], params.base_threshold_db, env))
+            out[i] = (packets[i], _decision(packets[i], k, mean[n], snr[n], params.base_threshold_db, channel))
 
     robot_idx = [i for i, p in enumerate(packets) if BASE not in (p.src, p.dst)]
     if robot_idx:
         pairs = [(int(packets[i].src), int(packets[i].dst)) for i in robot_idx]
         a = np.array([positions[i] for i, _ in pairs])
         b = np.array([positions[j] for _, j in pairs])
-        mean, snr = env.channel.robot_snr_db(pairs, a, b, k)
+        mean, snr = channel.robot_snr_db(pairs, a, b, k)
         for n, i in enumerate(robot_idx):
-            out[i] = (packets[i], _decision(packets[i], k, mean[n], snr[n], params.robot_threshold_db, env))
+            out[i] = (packets[i], _decision(packets[i], k, mean[n], snr[n], params.robot_threshold_db, channel))
     return [d for d in out if d is not None]
 
 
-def process(packets: list[Packet], tick: Tick, env: Environment) -> tuple[list[tuple[Packet, LinkDecision]], int]:
+def process(packets: list[Packet], tick: Tick, channel: ChannelModel) -> tuple[list[tuple[Packet, LinkDecision]], int]:
     """Fan out broadcasts, drop unroutable packets, decide the rest; also how many were unroutable (an unknown or
     dead endpoint)."""
     expanded = expand(packets, tick)
     ok = [p for p in expanded if routable(p, tick)]
-    return route(ok, tick, env), len(expanded) - len(ok)
+    return route(ok, tick, channel), len(expanded) - len(ok)
 
 
-def route_up(outboxes: list[Outbox], tick: Tick, env: Environment) -> Routed:
+def route_up(outboxes: list[Outbox], tick: Tick, channel: ChannelModel) -> Routed:
     """The robots' outboxes of step k: the base's Inbox now, robot-bound deliveries held for the down phase."""
-    decisions, unroutable = process(unpack(outboxes), tick, env)
+    decisions, unroutable = process(unpack(outboxes), tick, channel)
     to_base, held = [], {}
     for p, d in decisions:
         if d.delivered:
-            item = received(p, d, env)
+            item = received(p, d, channel)
             (to_base.append(item) if p.dst == BASE else held.setdefault(p.dst, []).append(item))
     k = tick.step
     inbox = Inbox(step=k, sender=CHANNEL, phase=ROUTE_UP, packets=tuple(to_base))
     return Routed(_batch(k, ROUTE_UP, decisions), {BASE: inbox}, held, unroutable)
 
 
-def route_down(outboxes: list[Outbox], tick: Tick, env: Environment, held: dict[str, list[Addressed]]) -> Routed:
+def route_down(outboxes: list[Outbox], tick: Tick, channel: ChannelModel, held: dict[str, list[Addressed]]) -> Routed:
     """The base's outbox of step k: every live robot's Inbox with all it received in the step."""
-    decisions, unroutable = process(unpack(outboxes), tick, env)
+    decisions, unroutable = process(unpack(outboxes), tick, channel)
     box = {robot_node(j): list(held.get(robot_node(j), [])) for j in tick.robots}
     for p, d in decisions:
         if d.delivered and p.dst in box:
-            box[p.dst].append(received(p, d, env))
+            box[p.dst].append(received(p, d, channel))
     k = tick.step
     inboxes = {dst: Inbox(step=k, sender=CHANNEL, phase=ROUTE_DOWN, packets=tuple(items)) for dst, items in box.items()}
     return Routed(_batch(k, ROUTE_DOWN, decisions), inboxes, {}, unroutable)
 
 
-def route_now(outbox: Outbox, tick: Tick, env: Environment) -> Routed:
+def route_now(outbox: Outbox, tick: Tick, channel: ChannelModel) -> Routed:
     """Real time: one outbox routed on arrival; an Inbox for every node that received something."""
-    decisions, unroutable = process(unpack([outbox]), tick, env)
+    decisions, unroutable = process(unpack([outbox]), tick, channel)
     box: dict[str, list[Addressed]] = {}
     for p, d in decisions:
         if d.delivered:
-            box.setdefault(p.dst, []).append(received(p, d, env))
+            box.setdefault(p.dst, []).append(received(p, d, channel))
     k = tick.step
     inboxes = {dst: Inbox(step=k, sender=CHANNEL, phase=ROUTE_NOW, packets=tuple(items)) for dst, items in box.items()}
     return Routed(_batch(k, ROUTE_NOW, decisions), inboxes, {}, unroutable)
 
 
-def received(p: Packet, d: LinkDecision, env: Environment) -> Addressed:
+def received(p: Packet, d: LinkDecision, channel: ChannelModel) -> Addressed:
     """A delivered packet as its receiver gets it: exact from a threshold receiver; from a noise receiver with its
     measurement content corrupted by the keyed draw of this link and step, and the SNR the receiver measured."""
-    variance_m2 = env.channel.receiver.noise_variance_m2(d.snr_db)
+    variance_m2 = channel.receiver.noise_variance_m2(d.snr_db)
     if variance_m2 == 0.0:  # the SNR goes with it all the same: a receiver measures it for every packet
         return Addressed(peer=p.src, msg=p.msg, snr_db=d.snr_db)
-    n = comm_noise.displacement_m(env.scenario.seed, node_code(p.src), node_code(p.dst), d.step, variance_m2)
+    n = comm_noise.displacement_m(channel.seed, node_code(p.src), node_code(p.dst), d.step, variance_m2)
     msg = p.msg
     if isinstance(msg, Measurement):
         msg = msgspec.structs.replace(msg, z_m=(msg.z_m[0] + float(n[0]), msg.z_m[1] + float(n[1])))
@@ -162,7 +162,9 @@ def _robot_end(p: Packet) -> int:
     return robot
 
 
-def _decision(p: Packet, k: int, mean_db: float, snr_db: float, threshold_db: float, env: Environment) -> LinkDecision:
+def _decision(
+    p: Packet, k: int, mean_db: float, snr_db: float, threshold_db: float, channel: ChannelModel
+) -> LinkDecision:
     return LinkDecision(
         step=k,
         sender=CHANNEL,
@@ -171,6 +173,6 @@ def _decision(p: Packet, k: int, mean_db: float, snr_db: float, threshold_db: fl
         kind=p.kind,
         mean_snr_db=float(mean_db),
         snr_db=float(snr_db),
-        threshold_db=env.channel.receiver.floor_db(threshold_db),
-        delivered=bool(env.channel.receiver.delivered(snr_db, threshold_db)),
+        threshold_db=channel.receiver.floor_db(threshold_db),
+        delivered=bool(channel.receiver.delivered(snr_db, threshold_db)),
     )

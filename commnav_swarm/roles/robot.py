@@ -18,9 +18,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from commnav_swarm.belief import Belief, adopt, learned_belief
+from commnav_swarm.belief import Belief, Knowledge, adopt, learned_belief
 from commnav_swarm.control import harness
-from commnav_swarm.environment import Environment
 from commnav_swarm.keys import BASE, BROADCAST, robot_node
 from commnav_swarm.messages import Beacon, Control, LocalEstimate, MapEstimate, Measurement, RobotReport, Tick
 from commnav_swarm.model import filter as info_filter
@@ -28,6 +27,8 @@ from commnav_swarm.model.filter import InfoState
 from commnav_swarm.model.motion import random_search_step, shielded_step
 from commnav_swarm.model.sensing import measure, noise_covariance
 from commnav_swarm.packet import Packet
+from commnav_swarm.roles import records
+from commnav_swarm.roles.records import Geometry, Sensing
 
 Point = tuple[float, float]
 
@@ -35,7 +36,7 @@ Point = tuple[float, float]
 @dataclass(frozen=True, slots=True)
 class RobotState:
     """q_j[k], in the decentralized mode the local filter's posterior after the last sense, and the map and safe
-    disc the robot plans with (None: the run's fixed ones, :attr:`Environment.belief`)."""
+    disc the robot plans with (None: the run's fixed ones, :attr:`Knowledge.belief`)."""
 
     robot: int
     position_m: Point
@@ -43,34 +44,34 @@ class RobotState:
     belief: Belief | None = None
 
 
-def start(env: Environment, robot: int) -> RobotState:
-    local = env.prior if env.scenario.mode == "decentralized" else None
-    return RobotState(robot, env.scenario.robots[robot].position_m, local)
+def start(geometry: Geometry, sensing: Sensing, robot: int) -> RobotState:
+    """Robot ``robot`` before step 0: at its start, with the common prior as its local filter (decentralized)."""
+    local = sensing.prior if sensing.mode == "decentralized" else None
+    return RobotState(robot, geometry.robot_starts_m[robot], local)
 
 
-def receive_map(s: RobotState, inbox: list[Packet], env: Environment) -> RobotState:
+def receive_map(s: RobotState, inbox: list[Packet], knowledge: Knowledge, geometry: Geometry) -> RobotState:
     """The state after this step's map packets (the base's, naming this robot), if any arrived."""
     maps = [p.msg for p in inbox if isinstance(p.msg, MapEstimate) and p.src == BASE and p.msg.robot == s.robot]
     if not maps:
         return s
-    current = env.belief if s.belief is None else s.belief
-    received = learned_belief(env, max(maps, key=lambda m: m.version))
-    chosen = adopt(current, received, s.position_m, float(env.robot_radii_m[s.robot]))
+    current = knowledge.belief if s.belief is None else s.belief
+    received = learned_belief(knowledge, max(maps, key=lambda m: m.version))
+    chosen = adopt(current, received, s.position_m, float(geometry.robot_radii_m[s.robot]))
     return s if chosen is current else replace(s, belief=chosen)
 
 
-def sense(s: RobotState, tick: Tick, env: Environment) -> tuple[RobotState, list[Packet]]:
+def sense(s: RobotState, tick: Tick, sensing: Sensing, geometry: Geometry) -> tuple[RobotState, list[Packet]]:
     """Measure x[k] and emit this step's uplink packets (and beacons when decentralized)."""
     k = tick.step
     me = robot_node(s.robot)
     q = np.asarray(s.position_m)
-    z_m = measure(q, np.asarray(tick.target_m), env.sensing, env.scenario.seed, s.robot, k)
+    z_m = measure(q, np.asarray(tick.target_m), sensing.params, sensing.seed, s.robot, k)
     if s.local is None:
         msg = Measurement(step=k, sender=me, robot=s.robot, position_m=s.position_m, z_m=z_m)
         return s, [Packet(me, BASE, msg)]
-    A, Q = env.target_motion.A, env.target_motion.Q_m2
-    predicted = info_filter.predict_for_step(s.local, k, A, Q)
-    R = noise_covariance(q, predicted.mean_m, env.sensing)  # built from the robot's own estimate
+    predicted = info_filter.predict_for_step(s.local, k, sensing.A, sensing.Q_m2)
+    R = noise_covariance(q, predicted.mean_m, sensing.params)  # built from the robot's own estimate
     local = info_filter.update(predicted, [(np.asarray(z_m), R)])
     info = LocalEstimate(
         step=k,
@@ -81,41 +82,40 @@ def sense(s: RobotState, tick: Tick, env: Environment) -> tuple[RobotState, list
         Y=((float(local.Y[0, 0]), float(local.Y[0, 1])), (float(local.Y[1, 0]), float(local.Y[1, 1]))),
     )
     beacon = Beacon(
-        step=k, sender=me, robot=s.robot, position_m=s.position_m, radius_m=float(env.robot_radii_m[s.robot])
+        step=k, sender=me, robot=s.robot, position_m=s.position_m, radius_m=float(geometry.robot_radii_m[s.robot])
     )
     state = replace(s, local=local)
     return state, [Packet(me, BASE, info), Packet(me, BROADCAST, beacon)]
 
 
-def act(s: RobotState, tick: Tick, inbox: list[Packet], env: Environment) -> tuple[RobotState, RobotReport]:
+def act(
+    s: RobotState, tick: Tick, inbox: list[Packet], control: records.Control, geometry: Geometry, knowledge: Knowledge
+) -> tuple[RobotState, RobotReport]:
     """Move once from what was delivered this step, through the safety shield, and report q_j[k+1]."""
     k = tick.step
-    s = receive_map(s, inbox, env)
+    s = receive_map(s, inbox, knowledge, geometry)
     neighbours: tuple[int, ...] = ()
     if s.local is None:
         controls = [p.msg for p in inbox if isinstance(p.msg, Control) and p.src == BASE and p.msg.robot == s.robot]
         controlled = bool(controls)
-        if controlled:
-            u = controls[-1].u_m
-        else:
-            u = random_search_step(env.scenario.seed, s.robot, k, env.scenario.navigation.search_step_m)
+        u = controls[-1].u_m if controlled else random_search_step(control.seed, s.robot, k, control.search_step_m)
         estimate = None
     else:
         beacons = {p.msg.robot: p.msg for p in inbox if isinstance(p.msg, Beacon) and p.msg.robot != s.robot}
         neighbours = tuple(sorted(beacons))
-        u = _decentralized_control(s, beacons, env, k)
+        u = _decentralized_control(s, beacons, control, k)
         controlled = True
         mean = s.local.mean_m
         estimate = _point(mean)
-    radii = env.robot_radii
+    radii = geometry.robot_radii
     others = [(x, y, radii[j]) for j, (x, y) in zip(tick.robots, tick.positions_m, strict=True) if j != s.robot]
-    shield = env.shield_world if s.belief is None else env.shield_world_for(s.belief.disc)
+    shield = control.shield.world if s.belief is None else control.shield.world_for(s.belief.disc)
     dx, dy = shielded_step(
         s.position_m,
         radii[s.robot],
         (float(u[0]), float(u[1])),
         others,
-        env.obstacle_discs,
+        geometry.obstacle_discs,
         (float(shield.disc_center_m[0]), float(shield.disc_center_m[1])),
         shield.disc_radius_m,
     )
@@ -134,15 +134,15 @@ def act(s: RobotState, tick: Tick, inbox: list[Packet], env: Environment) -> tup
     return replace(s, position_m=new_q), report
 
 
-def _decentralized_control(s: RobotState, beacons: dict[int, Beacon], env: Environment, k: int) -> np.ndarray:
+def _decentralized_control(s: RobotState, beacons: dict[int, Beacon], control: records.Control, k: int) -> np.ndarray:
     """u_j from the scenario's controller for this robot alone (``paper-nf``: its own navigation function φ_j,
     Eq. 18, at its local estimate x̂_j[k|k]), knowing itself and the neighbours whose beacons arrived."""
     assert s.local is not None
     positions = {s.robot: s.position_m, **{j: b.position_m for j, b in beacons.items()}}
     radii = {j: b.radius_m for j, b in beacons.items()}
     neighbours = tuple(sorted(beacons))
-    obs = harness.observe(env, k, (s.robot,), positions, s.local, neighbours, radii, belief=s.belief)
-    u = harness.plan(env, obs)
+    obs = harness.observe(control.frame, k, (s.robot,), positions, s.local, neighbours, radii, belief=s.belief)
+    u = harness.plan(control.controller, obs, control.shield, control.name)
     return np.zeros(2) if u is None else u[0]
 
 

@@ -10,10 +10,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from commnav_swarm import events
-from commnav_swarm.environment import Environment
 from commnav_swarm.keys import WORLD
 from commnav_swarm.messages import NodeEvent, RobotReport, Tick
 from commnav_swarm.model.target import next_position
+from commnav_swarm.roles.records import Geometry, Timeline
 
 Point = tuple[float, float]
 
@@ -27,11 +27,11 @@ class WorldState:
     positions_m: dict[int, Point]
 
 
-def start(env: Environment, robots: list[int] | None = None) -> WorldState:
+def start(geometry: Geometry, timeline: Timeline, robots: list[int] | None = None) -> WorldState:
     """Step 0 with the given robots (default: every robot of the scenario) at their initial positions."""
-    s = env.scenario
-    ids = range(len(s.robots)) if robots is None else robots
-    return WorldState(0, s.target.position_m, {j: s.robots[j].position_m for j in sorted(ids)})
+    ids = range(geometry.robots) if robots is None else robots
+    starts = geometry.robot_starts_m
+    return WorldState(0, timeline.target.start_m, {j: starts[j] for j in sorted(ids)})
 
 
 def without(w: WorldState, robot: int) -> WorldState:
@@ -39,27 +39,29 @@ def without(w: WorldState, robot: int) -> WorldState:
     return WorldState(w.step, w.target_m, {j: p for j, p in w.positions_m.items() if j != robot})
 
 
-def tick(w: WorldState, env: Environment) -> Tick:
+def tick(w: WorldState, timeline: Timeline) -> Tick:
     """The Tick that opens step k: time, true target and the live robots' true positions."""
     robots = tuple(sorted(w.positions_m))
     return Tick(
         step=w.step,
         sender=WORLD,
-        t_s=w.step * env.scenario.dt_s,
+        t_s=w.step * timeline.dt_s,
         target_m=w.target_m,
         robots=robots,
         positions_m=tuple(w.positions_m[j] for j in robots),
     )
 
 
-def advance(w: WorldState, reports: dict[int, RobotReport], env: Environment, keep_missing: bool = False) -> WorldState:
+def advance(
+    w: WorldState, reports: dict[int, RobotReport], timeline: Timeline, keep_missing: bool = False
+) -> WorldState:
     """Close step k: move the target to x[k+1] and take each live robot's reported q_j[k+1].
 
     A live robot without a report for this step has left the swarm (it died, or was removed by the lockstep clock's
     bounded wait) and is dropped from the roster — unless ``keep_missing`` (the real-time clock, where a report
     can simply be late): then it stays where it was.
     """
-    x = next_position(env.target_motion, np.asarray(w.target_m), w.step, env.scenario.seed)
+    x = next_position(timeline.target, np.asarray(w.target_m), w.step, timeline.seed)
     positions = {
         j: reports[j].position_m if j in reports else w.positions_m[j]
         for j in sorted(w.positions_m)
@@ -68,8 +70,8 @@ def advance(w: WorldState, reports: dict[int, RobotReport], env: Environment, ke
     return WorldState(w.step + 1, (float(x[0]), float(x[1])), positions)
 
 
-def run_complete(env: Environment) -> NodeEvent:
+def run_complete(timeline: Timeline) -> NodeEvent:
     """The event that closes a run of K steps, at step K: the world after its last step, at run time K·dt, which is
     where a recording's time span ends (the simulator and the world process publish the same event)."""
-    steps = env.scenario.steps
+    steps = timeline.steps
     return NodeEvent.of(events.RunComplete(steps=steps), sender=WORLD, node=WORLD, step=steps)
