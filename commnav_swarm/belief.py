@@ -29,7 +29,6 @@ import dataclasses
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from types import MappingProxyType
 
 import msgspec
 import numpy as np
@@ -184,8 +183,8 @@ class MapLearner:
     knowledge: Knowledge
     bank: SampleBank
     belief: Belief
-    known_m: Mapping[int, Point]  # robot → where the base last knew it
-    heard: Mapping[int, int] = field(default_factory=dict)  # robot → the last step its uplink arrived
+    known_m: Mapping[int, Point]  # robot → where the base last knew it (never changed: observe copies it)
+    heard: Mapping[int, int] = field(default_factory=dict)  # robot → the last step its uplink arrived (likewise)
     seen: int = 0
 
     @classmethod
@@ -193,8 +192,7 @@ class MapLearner:
         """The learner before step 0: the site survey's samples, every robot where it starts, the start belief."""
         assert knowledge.survey is not None, "a learner needs the site survey of learned knowledge"
         bank = knowledge.survey
-        known = MappingProxyType(dict(enumerate(knowledge.robot_starts_m)))
-        return cls(knowledge, bank, knowledge.belief, known, MappingProxyType({}), bank.total)
+        return cls(knowledge, bank, knowledge.belief, dict(enumerate(knowledge.robot_starts_m)), {}, bank.total)
 
     def observe(
         self, k: int, arrived: dict[int, tuple[Point, float | None]], moved_m: Mapping[int, Point]
@@ -202,7 +200,7 @@ class MapLearner:
         """The learner after step k's uplinks: robot → (position, measured SNR). ``moved_m``: robot → the control
         the base sent it at step k − 1 (centralized), which moves the last known position of a robot whose uplink
         is lost now."""
-        known, heard = dict(self.known_m), dict(self.heard)
+        known, heard = {**self.known_m}, {**self.heard}
         points, values = [], []
         for j, (q, snr) in sorted(arrived.items()):
             known[j] = q
@@ -222,9 +220,7 @@ class MapLearner:
         if points:
             bank = bank.added(np.array(points, dtype=float), np.array(values, dtype=float))
             seen += len(points)
-        return dataclasses.replace(
-            self, bank=bank, known_m=MappingProxyType(known), heard=MappingProxyType(heard), seen=seen
-        )
+        return MapLearner(self.knowledge, bank, self.belief, known, heard, seen)
 
     def refit(self, k: int) -> tuple[MapLearner, MapEstimate | None]:
         """At every ``update_every``-th step: the learner with the new map, its disc (module docstring), and the
