@@ -19,9 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from commnav_swarm.environment import channel_model, survey_bank_of
+from commnav_swarm.environment import channel_model, learned_prior
 from commnav_swarm.errors import UsageError
-from commnav_swarm.model import learning
 from commnav_swarm.paths import output_file
 from commnav_swarm.scenario import PRESETS, Scenario
 
@@ -62,7 +61,7 @@ def sample_line(
         true_db[i : i + _CHUNK] = channel.base_snr_db([robot] * len(chunk), chunk, step)[1]
     distance_m = fraction * float(np.hypot(*(end - start)))
     if s.channel.knowledge == "learned":  # the map of the site survey, which the nodes start with
-        prior = learning.learn(channel.params, survey_bank_of(s, channel), s.channel.learning.max_samples)
+        _, prior = learned_prior(s, channel)
         believed = np.concatenate([prior.predict(line[i : i + _CHUNK])[0] for i in range(0, points, _CHUNK)])
     else:
         believed = channel.believed_snr_db(line)

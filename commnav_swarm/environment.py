@@ -128,8 +128,7 @@ class Environment:
         threshold = s.channel.base_threshold_db
         prior_map = survey = None
         if s.channel.knowledge == "learned":  # the map of the site survey (commnav_swarm.belief)
-            survey = survey_bank_of(s, channel)
-            prior_map = learning.learn(channel.params, survey, s.channel.learning.max_samples)
+            survey, prior_map = learned_prior(s, channel)
             believed = prior_map.maps_db[0]
             safe = prior_map.safe_mask(threshold, s.channel.learning.confidence)
         else:
@@ -403,6 +402,12 @@ def _refit_disc(
     else every robot and that path (a learned map need not confirm the ring, see :meth:`Environment.build`); raises
     NoSafeDiscError."""
     return disc_in(s, channel, safe, list(required_discs(s, robots_m, path_m)), cache=False)
+
+
+def learned_prior(s: Scenario, channel: ChannelModel) -> tuple[learning.SampleBank, LearnedMap]:
+    """Learned knowledge: the site survey's samples and the map fitted to them, which every node starts with."""
+    survey = survey_bank_of(s, channel)
+    return survey, learning.learn(channel.params, survey, s.channel.learning.max_samples)
 
 
 def survey_bank_of(s: Scenario, channel: ChannelModel) -> learning.SampleBank:
