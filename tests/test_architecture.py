@@ -56,13 +56,14 @@ def test_every_package_is_installed() -> None:
 def package_imports() -> dict[str, set[str]]:
     """Module → the package modules it imports, function-level and ``TYPE_CHECKING`` imports included (an import
     that runs later is still a dependency), and the packages whose ``__init__`` such an import runs first (but the
-    importer's own packages, which ran before it)."""
+    importer's own packages, which ran before it, and an ``__init__`` that imports nothing of the package: running
+    it loads nothing)."""
     root = MODEL_DIR.parents[1]
     modules = {
         ".".join(p.relative_to(root).with_suffix("").parts).removesuffix(".__init__"): p
         for p in (root / "commnav_swarm").rglob("*.py")
     }
-    graph: dict[str, set[str]] = {}
+    direct: dict[str, set[str]] = {}
     for name, path in modules.items():
         package = name if path.name == "__init__.py" else name.rpartition(".")[0]
         found: set[str] = set()
@@ -75,12 +76,13 @@ def package_imports() -> dict[str, set[str]]:
                     base = ".".join(
                         package.split(".")[: len(package.split(".")) - node.level + 1] + ([base] if base else [])
                     )
-                for (
-                    a
-                ) in node.names:  # `from pkg import module` imports the module; `from module import name` the module
-                    found.add(f"{base}.{a.name}" if f"{base}.{a.name}" in modules else base)
-        found |= {p for m in found for p in _packages(m)} - _packages(name)  # `import a.b.c` runs a and a.b first
-        graph[name] = {m for m in found if m in modules and m != name}
+                for alias in node.names:  # `from pkg import module` imports the module; `from module import x` it
+                    found.add(f"{base}.{alias.name}" if f"{base}.{alias.name}" in modules else base)
+        direct[name] = {m for m in found if m in modules and m != name}
+    graph: dict[str, set[str]] = {}
+    for name, found in direct.items():
+        runs_first = {p for m in found for p in _packages(m) if direct.get(p)} - _packages(name)  # a, a.b of a.b.c
+        graph[name] = (found | runs_first) - {name}
     return graph
 
 
