@@ -669,6 +669,12 @@ def print_summary(s: Summary) -> None:
     if missed:  # real-time: a robot that did not send in time is neither delivered nor dropped
         named = ", ".join(f"robot {j}: {n} steps" for j, n in missed.items())
         console.print(f"missed uplinks (not sent in time) · {named}")
+    up = s.uplinks
+    if s.late_fraction is not None:  # real time: the channel's losses apart from the emulator's own lateness
+        console.print(
+            f"uplinks · {up.due} due · {up.delivered} delivered · {up.dropped} dropped by the channel · "
+            f"{up.missed} missed (a node was late) · late envelopes {s.late_envelopes} ({percent(s.late_fraction)})"
+        )
     if s.rejected:
         counts = "; ".join(
             f"{node}: " + ", ".join(f"{n} {reason}" for reason, n in reasons.items())

@@ -32,7 +32,7 @@ from commnav_swarm.protocol.messages import (
     Tick,
 )
 from commnav_swarm.protocol.packets import KINDS, UPLINK_KINDS, node_code
-from commnav_swarm.summary import Final, OperatingPoint, Packets, SafeDisc, Summary, UplinkMargin
+from commnav_swarm.summary import Final, OperatingPoint, Packets, SafeDisc, Summary, UplinkMargin, Uplinks
 
 
 @dataclass
@@ -306,7 +306,8 @@ def summary(h: History) -> Summary:
     final_x = h.target_m[K - 1] if K else np.asarray(s.target.position_m)
     errors = metrics.sweet_spot_errors_m(h.positions_m[1:], h.target_m, r_s)  # (K, N)
     final_error = errors[K - 1] if K else metrics.sweet_spot_errors_m(h.positions_m[:1], final_x[None], r_s)[0]
-    whole, alive_only = metrics.connected_fractions(h.uplink_delivered(), h.alive)
+    sent, delivered = h.uplink_sent(), h.uplink_delivered()
+    whole, alive_only = metrics.connected_fractions(delivered, h.alive)
     disc = h.env.disc
     clearance = metrics.min_clearance_m(
         h.positions_m, h.env.robot_radii_m, h.env.obstacle_centers_m, h.env.obstacle_radii_m, s.workspace.radius_m
@@ -317,6 +318,7 @@ def summary(h: History) -> Summary:
     lost = sorted({int(e.node) for e in lost_events if e.node.isdigit()})
     map_rmse = [rmse for _, rmse in map_errors_db(h, every=False)]
     margin = metrics.uplink_margin_db(h.uplink_mean_snr_db(), s.channel.base_threshold_db)
+    late = h.late_envelopes() if h.realtime else None
     return Summary(
         scenario=s.name,
         mode=s.mode,
@@ -350,8 +352,10 @@ def summary(h: History) -> Summary:
         packets=Packets(sent=int(h.links["delivered"].size), delivered=int(h.links["delivered"].sum())),
         map_rmse_db_start=map_rmse[0],
         map_rmse_db=map_rmse[-1],
-        late_fraction=metrics.late_fraction(h.late_envelopes(), h.envelopes) if h.realtime else None,
-        missed_uplinks=[int(n) for n in metrics.missed_uplinks(h.alive, h.uplink_sent())],
+        late_fraction=metrics.late_fraction(late, h.envelopes) if late is not None else None,
+        missed_uplinks=[int(n) for n in metrics.missed_uplinks(h.alive, sent)],
+        uplinks=Uplinks(**metrics.uplink_fates(h.alive, sent, delivered)),
+        late_envelopes=late,
         lost_robots=lost,
         rejected=rejected_inputs(h.events, h.rejected_recorded),
         history_sha256=h.digest(),

@@ -33,6 +33,10 @@ target then; q_j[k+1] is where step k's move took the robot):
 * **missed uplinks** of robot j: the steps it was in the world's roster but sent the base no uplink the channel
   could decide on (under the real-time clock: its outbox was late or missing); 0 under lockstep. Such a step
   counts as not connected, though no packet was dropped.
+* **uplinks** (``uplinks``): every robot-step in the roster owes the base one uplink, which the channel delivered,
+  dropped (the channel's loss) or never decided on (a missed uplink: the emulator's loss, a node was late);
+  ``missed_fraction`` = missed / due. With ``late_fraction`` it is the emulator's lateness: ``commnav up`` warns
+  when either exceeds ``LATE_WARNING_SHARE``.
 """
 
 from __future__ import annotations
@@ -212,3 +216,34 @@ def late_fraction(late: int, envelopes: int) -> float | None:
 def missed_uplinks(alive: np.ndarray, sent: np.ndarray) -> np.ndarray:
     """Per robot: the steps it was alive (K, N booleans) without an uplink decision (``sent``, K × N)."""
     return (np.asarray(alive, dtype=bool) & ~np.asarray(sent, dtype=bool)).sum(axis=0)
+
+
+def uplink_fates(alive: np.ndarray, sent: np.ndarray, delivered: np.ndarray) -> dict[str, Any]:
+    """Where the uplinks due went (K × N booleans each: in the roster, decided on by the channel, delivered): the
+    counts ``due = delivered + dropped + missed`` and ``missed_fraction`` = missed / due (None when none was due).
+    Only the steps a robot was alive count: a decision for a robot outside the roster owes nothing."""
+    live = np.asarray(alive, dtype=bool)
+    decided = live & np.asarray(sent, dtype=bool)
+    reached = decided & np.asarray(delivered, dtype=bool)
+    due, missed = int(live.sum()), int((live & ~decided).sum())
+    return {
+        "due": due,
+        "delivered": int(reached.sum()),
+        "dropped": int((decided & ~reached).sum()),
+        "missed": missed,
+        "missed_fraction": missed / due if due else None,
+    }
+
+
+LATE_WARNING_SHARE = 0.01
+"""``commnav up`` warns when the emulator's lateness (:func:`emulator_lateness`) exceeds this share."""
+
+
+def emulator_lateness(late_fraction: float | None, missed_fraction: float | None) -> float | None:
+    """Real-time runs: the emulator's own share of the losses — the larger of the envelopes that came after their
+    deadline and the uplinks a late node never put before the channel (the two overlap: an outbox past the proxy's
+    deadline is both; a robot that skipped a step sent nothing, so only the second sees it). None under lockstep
+    (no late fraction), whose runs have no deadlines to miss."""
+    if late_fraction is None:
+        return None
+    return max(late_fraction, missed_fraction or 0.0)

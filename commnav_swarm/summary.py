@@ -71,6 +71,25 @@ class Packets(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=T
     """Of those, the ones delivered [count]."""
 
 
+class Uplinks(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Where the uplinks went: one is due per robot of the world's roster per step, and it was delivered, dropped by
+    the channel or never decided on (``due = delivered + dropped + missed``). ``dropped`` is the channel's loss,
+    ``missed`` the emulator's own: under the real-time clock a node that was late (its outbox never sent or past the
+    deadline) loses the uplink before the channel sees it."""
+
+    due: int
+    """Robot-steps in the world's roster: the uplinks the base should have had a decision on [count]."""
+    delivered: int
+    """Of those, the ones the channel delivered to the base [count]."""
+    dropped: int
+    """Of those, the ones the channel decided on and dropped: the channel's losses [count]."""
+    missed: int
+    """Of those, the ones the channel never decided on because the robot sent no outbox in time (the sum of
+    :attr:`Summary.missed_uplinks`): the emulator's losses, not the channel's; 0 under lockstep [count]."""
+    missed_fraction: float | None
+    """``missed / due``: the share of the uplinks a late node lost [0…1]; None when none was due."""
+
+
 class Summary(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     """One run's figures (``commnav sim --json``); defined in :mod:`commnav_swarm.metrics`.
 
@@ -132,6 +151,12 @@ class Summary(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=T
     lockstep."""
     missed_uplinks: list[int]
     """Per robot, the steps it was in the roster but sent no uplink the channel could decide on [count]."""
+    uplinks: Uplinks
+    """Every uplink due, as delivered, dropped by the channel or missed by a late node (the emulator's lateness
+    apart from the channel's losses)."""
+    late_envelopes: int | None
+    """Real-time clock: the envelopes that arrived after their step's deadline (the numerator of
+    :attr:`late_fraction`) [count]; None under lockstep."""
     lost_robots: list[int]
     """Indices of the robots the world lost during the run, sorted."""
     rejected: dict[str, dict[str, int]]

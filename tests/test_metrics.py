@@ -12,11 +12,12 @@ import pytest
 from commnav_swarm import metrics, scenario, sim
 from commnav_swarm.environment import Environment
 from commnav_swarm.history import HistoryBuilder, summary
+from commnav_swarm.launch.supervisor import lateness_warning
 from commnav_swarm.model.channel import rician_gain
 from commnav_swarm.protocol.events import EventKind
 from commnav_swarm.protocol.messages import Inbox, LinkBatch, LinkDecision, NodeEvent, Outbox, RobotReport, Tick
 from commnav_swarm.runs import prepare
-from commnav_swarm.summary import Packets, Summary
+from commnav_swarm.summary import Packets, Summary, Uplinks
 
 
 def world_tick(k: int, positions_m: tuple[tuple[float, float], ...], wall_time_s: float | None = None) -> Tick:
@@ -168,9 +169,39 @@ def test_a_robot_that_sent_no_uplink_in_time_is_counted_and_named(capsys: pytest
     assert s.packets == Packets(sent=4, delivered=4)  # the missed ones are no packets at all
     assert s.connected_fraction[:2] == pytest.approx([1.0, 1 / 3])
     print_summary(s)
-    assert "missed uplinks (not sent in time) · robot 1: 2 steps" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "missed uplinks (not sent in time) · robot 1: 2 steps" in printed
+    assert s.uplinks == Uplinks(due=6, delivered=4, dropped=0, missed=2, missed_fraction=pytest.approx(2 / 6))
+    assert "uplinks · 6 due · 4 delivered · 0 dropped by the channel · 2 missed (a node was late)" in printed
+    warning = lateness_warning(s, 4.0)
+    assert warning is not None and "cannot keep 4 robots at 4 Hz; lower --rate or use --clock lockstep" in warning
     lockstep = summary(sim.run(*prepare("fig3", ["steps=10"])))
     assert lockstep.missed_uplinks == [0, 0, 0, 0]
+    assert lockstep.uplinks.missed == 0 and lockstep.late_envelopes is None
+    assert lateness_warning(lockstep, 4.0) is None  # lockstep keeps no deadlines, so it is never late
+
+
+def test_uplink_fates_separate_the_channels_drops_from_the_uplinks_never_sent() -> None:
+    """3 steps × 3 robots: robot 2 leaves the roster after step 0 (a decision for it then owes nothing); robot 1
+    sent nothing at step 1 (a late node) and the channel dropped robot 0's uplink at step 2."""
+    alive = np.array([[1, 1, 1], [1, 1, 0], [1, 1, 0]], dtype=bool)
+    sent = np.array([[1, 1, 1], [1, 0, 1], [1, 1, 0]], dtype=bool)
+    delivered = np.array([[1, 1, 1], [1, 0, 1], [0, 1, 0]], dtype=bool)
+    fates = metrics.uplink_fates(alive, sent, delivered)
+    assert fates == {"due": 7, "delivered": 5, "dropped": 1, "missed": 1, "missed_fraction": pytest.approx(1 / 7)}
+    assert fates["missed"] == metrics.missed_uplinks(alive, sent).sum()
+    none_due = metrics.uplink_fates(np.zeros((2, 2), bool), np.ones((2, 2), bool), np.ones((2, 2), bool))
+    assert none_due == {"due": 0, "delivered": 0, "dropped": 0, "missed": 0, "missed_fraction": None}
+
+
+def test_emulator_lateness_counts_the_uplinks_never_sent_beside_the_late_envelopes() -> None:
+    """The issue's measurement: 0.6 % of the envelopes late, yet 17.5 % of the uplinks never sent — the lateness is
+    the larger; above 1 % ``commnav up`` warns. Lockstep (no late fraction) has none."""
+    assert metrics.emulator_lateness(0.006, 0.175) == pytest.approx(0.175)
+    assert metrics.emulator_lateness(0.03, 0.0) == pytest.approx(0.03)
+    assert metrics.emulator_lateness(0.0, None) == 0.0
+    assert metrics.emulator_lateness(None, 0.5) is None
+    assert metrics.emulator_lateness(0.006, 0.009) <= metrics.LATE_WARNING_SHARE
 
 
 def test_late_fraction_counts_late_envelopes_of_a_realtime_run() -> None:
@@ -187,9 +218,11 @@ def test_late_fraction_counts_late_envelopes_of_a_realtime_run() -> None:
         ),
     )
     lockstep_text = NodeEvent(step=1, sender="channel", event=EventKind.LATE, node="channel", detail="outbox dropped")
-    assert _realtime_history([late, timing, lockstep_text], 1.0e9).late_fraction == pytest.approx(3 / 8)
+    realtime = _realtime_history([late, timing, lockstep_text], 1.0e9)
+    assert realtime.late_fraction == pytest.approx(3 / 8) and realtime.late_envelopes == 3
     assert _realtime_history([], 1.0e9).late_fraction == 0.0
-    assert _realtime_history([late], None).late_fraction is None  # lockstep: no deadlines, no late fraction
+    lockstep = _realtime_history([late], None)
+    assert lockstep.late_fraction is None and lockstep.late_envelopes is None  # lockstep: no deadlines
 
 
 @pytest.mark.parametrize("k_factor", [0.0, 2.0, 8.0])

@@ -25,7 +25,8 @@ README = Path(__file__).parents[1] / "README.md"
 
 def test_sim_json_prints_the_bytes_printed_before_the_summary_was_typed() -> None:
     """tests/data/fig3_summary_60.json is the stdout of the same command on the commit before the typed summary,
-    with the ``operating_point`` added since (checked then: the file less that key was the old bytes)."""
+    with the ``operating_point``, ``uplinks`` and ``late_envelopes`` added since (checked then: the file less those
+    keys was the old bytes)."""
     proc = commnav("sim", "--scenario", "fig3", "--steps", "60", "--json")
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout == (DATA / "fig3_summary_60.json").read_text()

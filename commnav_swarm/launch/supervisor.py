@@ -37,6 +37,7 @@ from typing import Any
 
 import zenoh
 
+from commnav_swarm import metrics
 from commnav_swarm import scenario as scenario_mod
 from commnav_swarm.bus.endpoints import check_listen, check_reachable
 from commnav_swarm.bus.zenoh_bus import ZenohBus, ZenohOptions, check_config_file, node_environment, one_line
@@ -166,6 +167,21 @@ def parse_live_address(spec: str) -> tuple[str, int]:
     if not 0 <= number <= 65535:
         raise UsageError(f"--foxglove port must be 0..65535, not {number}")
     return host or "127.0.0.1", number
+
+
+def lateness_warning(result: Summary, rate_hz: float) -> str | None:
+    """The warning of a real-time run whose nodes were late for over ``LATE_WARNING_SHARE`` of its packets (the
+    emulator's own losses, :func:`commnav_swarm.metrics.emulator_lateness`): what the channel seemed to lose was
+    the machine's CPU. None for a run that kept time, and under lockstep."""
+    late = metrics.emulator_lateness(result.late_fraction, result.uplinks.missed_fraction)
+    if late is None or late <= metrics.LATE_WARNING_SHARE:
+        return None
+    return (
+        f"{100 * late:.1f} % of the packets were late because a node was late (uplinks missed "
+        f"{result.uplinks.missed} of {result.uplinks.due}, late envelopes {result.late_envelopes}; the channel "
+        f"dropped {result.uplinks.dropped}): the machine cannot keep {result.robots} robots at {rate_hz:g} Hz; "
+        "lower --rate or use --clock lockstep"
+    )
 
 
 class Supervisor:
@@ -525,6 +541,8 @@ class Supervisor:
             hint = self.rescue_hint()
             if self.record.is_file() and hint not in self.failures:
                 self.failures.append(hint)
+        if result is not None and (warning := lateness_warning(result, self.opts.rate_hz or 1.0 / self.scn.dt_s)):
+            self.on_notice(f"commnav: warning: {warning}")
         lost = [f for f in self.failures if f != "interrupted"]
         if interrupted:
             code = 130 if "interrupted" in self.failures else 1

@@ -312,6 +312,35 @@ def test_realtime_clock_records_lateness(tmp_path: Path) -> None:
     assert 0 < summary["late_fraction"] < 0.2  # the frozen robot's late envelopes, among all of the run's
 
 
+def test_realtime_summary_tells_a_late_robots_missed_uplinks_from_channel_drops(tmp_path: Path) -> None:
+    """20 Hz for 5 s; robot 2 frozen for 0.5 s sends no uplink for ~10 steps. The summary counts those as missed
+    (the emulator's lateness), not as packets the channel dropped, and ``commnav up`` warns that the machine did
+    not keep time (10 of 400 uplinks is over 1 %)."""
+    swarm = LiveSwarm(tmp_path, "--clock", "realtime", "--rate", "20", "--steps", "100")
+    try:
+        swarm.wait_for_step(30)
+        victim = swarm.children()["2"]
+        os.kill(victim, signal.SIGSTOP)
+        time.sleep(0.5)  # the fault itself: ten periods without the robot
+        os.kill(victim, signal.SIGCONT)
+        code, summary, stderr = swarm.finish()
+    finally:
+        swarm.close()
+    assert code == 0 and summary is not None, stderr[-3000:]
+    uplinks, missed = summary["uplinks"], summary["missed_uplinks"]
+    assert summary["steps"] == 100 and uplinks["due"] == 4 * 100
+    assert missed[2] >= 5 and missed[2] == max(missed)  # the frozen robot's, not the channel's
+    assert uplinks["missed"] == sum(missed) and uplinks["missed_fraction"] == uplinks["missed"] / uplinks["due"]
+    assert uplinks["due"] == uplinks["delivered"] + uplinks["dropped"] + uplinks["missed"]
+    dropped = summary["packets"]["sent"] - summary["packets"]["delivered"]
+    assert uplinks["dropped"] <= dropped  # the channel's drops are decisions; a missed uplink is none
+    assert summary["late_envelopes"] > 0 and summary["late_fraction"] > 0  # its queued envelopes, once it woke
+    warnings = [line for line in stderr.splitlines() if line.startswith("commnav: warning: ")]
+    assert len(warnings) == 1, stderr[-3000:]
+    assert "the machine cannot keep 4 robots at 20 Hz; lower --rate or use --clock lockstep" in warnings[0]
+    assert f"uplinks missed {uplinks['missed']} of {uplinks['due']}" in warnings[0]
+
+
 def test_a_frozen_robot_is_dropped_and_only_it(tmp_path: Path) -> None:
     """A robot that stops answering but keeps its liveliness token (SIGSTOP) is dropped after the bounded wait;
     the staggered waits keep every other robot in the swarm."""
