@@ -4,9 +4,10 @@ completeness and memory per node — all measured in this run (the machine is sh
 Run: ``python bench/bench_swarm.py [--steps 400] [--robots 4,16,32] [--runtime-ab]``.
 Scale goals, each printed beside its figure: a lockstep step at N = 4 ≤ 2× the critical path of bare hops
 measured in the same run; ≥ 100 steps/s at N = 32; N = 64 (preset swarm64) in real time at 10 Hz with ≤ 1 % of
-packets late (the summary's ``late_fraction``); N = 128 (preset swarm128) lockstep completes with ≤ 80 MB peak RSS
-per node. Every run also prints the CPU each process spent per step (from /proc, between the first and the last
-tick) and the deliveries per step (what the nodes say they received), so the remaining time is attributable.
+packets late (the summary's ``late_fraction`` or, if larger, ``uplinks.missed_fraction``: the uplinks a late node
+never sent); N = 128 (preset swarm128) lockstep completes with ≤ 80 MB peak RSS per node. Every run also prints
+the CPU each process spent per step (from /proc, between the first and the last tick) and the deliveries per step
+(what the nodes say they received), so the remaining time is attributable.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from pathlib import Path
 import numpy as np
 from mcap.reader import make_reader
 
+from commnav_swarm import metrics
 from commnav_swarm.bus.zenoh_bus import NODE_RUNTIME_ENV
 from commnav_swarm.launch.supervisor import free_tcp_port
 from commnav_swarm.protocol.messages import encode
@@ -354,9 +356,10 @@ def main() -> None:
                 "--rate",
                 "10",
             )
-            late = r["summary"].get("late_fraction")
-            steps_done = r["summary"]["steps"]
-            ok = late is not None and late <= 0.01 and steps_done == args.realtime_steps
+            s = r["summary"]  # late: the envelopes past their deadline and the uplinks a late node never sent
+            late = metrics.emulator_lateness(s.get("late_fraction"), s.get("uplinks", {}).get("missed_fraction"))
+            steps_done = s["steps"]
+            ok = late is not None and late <= metrics.LATE_WARNING_SHARE and steps_done == args.realtime_steps
             late_text = "n/a" if late is None else f"{100 * late:.2f} %"
             goals.append(
                 goal(f"N = 64 real time at 10 Hz: {steps_done} steps, late packets {late_text} (goal ≤ 1 %)", ok)
