@@ -176,11 +176,12 @@ def lateness_warning(result: Summary, rate_hz: float) -> str | None:
     late = metrics.emulator_lateness(result.late_fraction, result.uplinks.missed_fraction)
     if late is None or late <= metrics.LATE_WARNING_SHARE:
         return None
+    up = result.uplinks
     return (
-        f"{100 * late:.1f} % of the packets were late because a node was late (uplinks missed "
-        f"{result.uplinks.missed} of {result.uplinks.due}, late envelopes {result.late_envelopes}; the channel "
-        f"dropped {result.uplinks.dropped}): the machine cannot keep {result.robots} robots at {rate_hz:g} Hz; "
-        "lower --rate or use --clock lockstep"
+        f"{100 * late:.1f} % of the packets were lost because a node was late, not to the channel (uplinks never "
+        f"sent in time {up.missed} of {up.due}, late envelopes {result.late_envelopes} = "
+        f"{100 * (result.late_fraction or 0.0):.1f} %; the channel dropped {up.dropped} uplinks): the machine cannot "
+        f"keep {result.robots} robots at {rate_hz:g} Hz; lower --rate or use --clock lockstep"
     )
 
 

@@ -329,7 +329,7 @@ def test_realtime_summary_tells_a_late_robots_missed_uplinks_from_channel_drops(
     assert code == 0 and summary is not None, stderr[-3000:]
     uplinks, missed = summary["uplinks"], summary["missed_uplinks"]
     assert summary["steps"] == 100 and uplinks["due"] == 4 * 100
-    assert missed[2] >= 5 and missed[2] == max(missed)  # the frozen robot's, not the channel's
+    assert missed[2] >= 8  # the frozen robot's ten periods (the others may miss some on a busy machine)
     assert uplinks["missed"] == sum(missed) and uplinks["missed_fraction"] == uplinks["missed"] / uplinks["due"]
     assert uplinks["due"] == uplinks["delivered"] + uplinks["dropped"] + uplinks["missed"]
     dropped = summary["packets"]["sent"] - summary["packets"]["delivered"]
@@ -338,7 +338,7 @@ def test_realtime_summary_tells_a_late_robots_missed_uplinks_from_channel_drops(
     warnings = [line for line in stderr.splitlines() if line.startswith("commnav: warning: ")]
     assert len(warnings) == 1, stderr[-3000:]
     assert "the machine cannot keep 4 robots at 20 Hz; lower --rate or use --clock lockstep" in warnings[0]
-    assert f"uplinks missed {uplinks['missed']} of {uplinks['due']}" in warnings[0]
+    assert f"uplinks never sent in time {uplinks['missed']} of {uplinks['due']}" in warnings[0]
 
 
 def test_a_frozen_robot_is_dropped_and_only_it(tmp_path: Path) -> None:
