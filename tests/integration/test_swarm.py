@@ -288,37 +288,14 @@ def test_sigkill_recorder_then_recover(tmp_path: Path) -> None:
     assert recovered["steps"] >= 100 and all(p[0] is not None for p in recovered["final"]["positions_m"])
 
 
-def test_realtime_clock_records_lateness(tmp_path: Path) -> None:
-    """20 Hz for 5 s; a robot frozen for 0.4 s misses its deadlines, and the world records how late it was."""
+def test_realtime_lateness_is_recorded_and_told_apart_from_channel_drops(tmp_path: Path) -> None:
+    """20 Hz for 5 s; robot 2 frozen for 0.5 s misses its deadlines and sends no uplink for ~10 steps. The world
+    records how late it was; the summary counts its uplinks as missed (the emulator's lateness), not as packets the
+    channel dropped; and ``commnav up`` warns that the machine did not keep time (10 of 400 uplinks is over 1 %)."""
     swarm = LiveSwarm(tmp_path, "--clock", "realtime", "--rate", "20", "--steps", "100")
     try:
         swarm.wait_for_step(30)
         t0 = time.monotonic()
-        victim = swarm.children()["2"]
-        os.kill(victim, signal.SIGSTOP)
-        time.sleep(0.4)  # the fault itself: eight periods without the robot
-        os.kill(victim, signal.SIGCONT)
-        code, summary, stderr = swarm.finish()
-    finally:
-        swarm.close()
-    assert code == 0, stderr[-3000:]
-    assert summary["steps"] == 100 and time.monotonic() - t0 >= 3.0  # wall-clock pacing: 70 steps at 20 Hz left
-    timing = [t for e in events(swarm.record) if (t := e.detail_as(Timing)) is not None]
-    assert len(timing) == 100
-    missed = [t for t in timing if t.reports_missing]
-    late = [x for t in timing for x in t.late_reports_s]
-    assert missed and late and min(late) > 0  # the frozen robot's reports came after their tick's deadline
-    assert sum(t.reports_on_time for t in timing) > 0.9 * 4 * 100
-    assert 0 < summary["late_fraction"] < 0.2  # the frozen robot's late envelopes, among all of the run's
-
-
-def test_realtime_summary_tells_a_late_robots_missed_uplinks_from_channel_drops(tmp_path: Path) -> None:
-    """20 Hz for 5 s; robot 2 frozen for 0.5 s sends no uplink for ~10 steps. The summary counts those as missed
-    (the emulator's lateness), not as packets the channel dropped, and ``commnav up`` warns that the machine did
-    not keep time (10 of 400 uplinks is over 1 %)."""
-    swarm = LiveSwarm(tmp_path, "--clock", "realtime", "--rate", "20", "--steps", "100")
-    try:
-        swarm.wait_for_step(30)
         victim = swarm.children()["2"]
         os.kill(victim, signal.SIGSTOP)
         time.sleep(0.5)  # the fault itself: ten periods without the robot
@@ -327,14 +304,21 @@ def test_realtime_summary_tells_a_late_robots_missed_uplinks_from_channel_drops(
     finally:
         swarm.close()
     assert code == 0 and summary is not None, stderr[-3000:]
+    assert summary["steps"] == 100 and time.monotonic() - t0 >= 3.0  # wall-clock pacing: 70 steps at 20 Hz left
+    timing = [t for e in events(swarm.record) if (t := e.detail_as(Timing)) is not None]
+    assert len(timing) == 100
+    late = [x for t in timing for x in t.late_reports_s]
+    assert any(t.reports_missing for t in timing) and late and min(late) > 0  # its reports came after the deadline
+    assert sum(t.reports_on_time for t in timing) > 0.9 * 4 * 100
+    assert 0 < summary["late_fraction"] < 0.2  # the frozen robot's late envelopes, among all of the run's
     uplinks, missed = summary["uplinks"], summary["missed_uplinks"]
-    assert summary["steps"] == 100 and uplinks["due"] == 4 * 100
+    assert uplinks["due"] == 4 * 100
     assert missed[2] >= 8  # the frozen robot's ten periods (the others may miss some on a busy machine)
     assert uplinks["missed"] == sum(missed) and uplinks["missed_fraction"] == uplinks["missed"] / uplinks["due"]
     assert uplinks["due"] == uplinks["delivered"] + uplinks["dropped"] + uplinks["missed"]
     dropped = summary["packets"]["sent"] - summary["packets"]["delivered"]
     assert uplinks["dropped"] <= dropped  # the channel's drops are decisions; a missed uplink is none
-    assert summary["late_envelopes"] > 0 and summary["late_fraction"] > 0  # its queued envelopes, once it woke
+    assert summary["late_envelopes"] > 0  # its queued envelopes, once it woke
     warnings = [line for line in stderr.splitlines() if line.startswith("commnav: warning: ")]
     assert len(warnings) == 1, stderr[-3000:]
     assert "the machine cannot keep 4 robots at 20 Hz; lower --rate or use --clock lockstep" in warnings[0]
