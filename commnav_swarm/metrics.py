@@ -185,7 +185,7 @@ def operating_point(margin_median_db: list[float | None]) -> dict[str, Any]:
     if not known:
         return {"margin_db": None, "rayleigh_loss": None, "regime": None}
     margin = float(np.median(known))
-    loss = float(-np.expm1(-(10.0 ** (-margin / 10.0))))
+    loss = float(still_robot_loss_probability(margin, 0.0))
     return {
         "margin_db": margin,
         "rayleigh_loss": loss,
@@ -200,10 +200,12 @@ def still_robot_loss_probability(margin_db: np.ndarray | float, k_factor: float)
 
     The loss per packet under ``per_packet`` multipath; under a static field (``static_field``, or
     ``sum_of_sinusoids`` without Doppler) the share of places where a robot standing still is cut off."""
-    from scipy.stats import ncx2  # only for the documentation's table and its callers: it costs ~25 MB
-
     x = 2.0 * (k_factor + 1.0) * 10.0 ** (-np.asarray(margin_db, dtype=float) / 10.0)
-    return ncx2.cdf(x, 2, 2.0 * k_factor) if k_factor > 0.0 else -np.expm1(-x / 2.0)
+    if k_factor <= 0.0:
+        return -np.expm1(-x / 2.0)
+    from scipy.stats import ncx2  # only for K > 0 (the documentation's table and its callers): it costs ~25 MB
+
+    return ncx2.cdf(x, 2, 2.0 * k_factor)
 
 
 def late_fraction(late: int, envelopes: int) -> float | None:
