@@ -117,7 +117,7 @@ def test_learned_map_is_judged_at_every_survey_size_and_counts_runs_that_could_n
     assert c["verdict"] == "partly" and not c["measured"]["by_survey"]["25"]["holds"]
     # Two runs of a size that could not start make that size fail, even if the rest are as good.
     c = claims.learning_claim("fig4", "no_multipath", reference, good, 45_000, {"100": 2})
-    assert c["verdict"] == "partly" and c["not_started"] == 2 and claims.decided_by(c)["survey_100_not_started"] == 2
+    assert c["verdict"] == "partly" and c["not_started"] == 2 and claims.decided_by(c)["by_survey.100.not_started"] == 2
     bad = {n: runs(connected=0.7) for n in good}
     assert claims.learning_claim("fig4", "no_multipath", reference, bad, 45_000)["verdict"] == "disagrees"
 
@@ -148,8 +148,15 @@ def test_awareness_claim_is_judged_at_the_smallest_margin(gain: float, cost: flo
     assert c["verdict"] == expected
     assert {c["measured"][k]["judged_at"] for k in ("0", "2")} == {"74"}
     assert set(claims.decided_by(c)) == {
-        f"{k}.{name}" for k in ("0", "2") for name in ("connected_aware_minus_unaware", "error_aware_minus_unaware_m")
+        f"{k}.by_point.74.{name}"
+        for k in ("0", "2")
+        for name in ("connected_aware_minus_unaware", "error_aware_minus_unaware_m")
     }
+    figures = claims.decided_by(c)  # a K or a point holding a dot is still one key
+    assert (
+        figures["0.by_point.74.connected_aware_minus_unaware"]
+        is c["measured"]["0"]["by_point"]["74"]["connected_aware_minus_unaware"]
+    )
 
 
 def test_operating_point_follows_the_rayleigh_loss_at_the_settled_margin() -> None:

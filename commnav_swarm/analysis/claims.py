@@ -84,13 +84,17 @@ def below_zero(iv: dict[str, Any]) -> bool:
 
 
 def decided_by(claim: dict[str, Any]) -> dict[str, Any]:
-    """The measured figures (dotted key → value) the claim's verdict rests on."""
+    """The measured figures (dotted path → value) the claim's verdict rests on. A path walks ``measured`` taking,
+    at each level, the longest prefix that is a key there, so keys that hold dots themselves (a K of "0.5", a sweep
+    point "0.3 m/s, γ0 74 dB") need no escaping."""
     out = {}
-    for key in claim["decided_by"]:
+    for path in claim["decided_by"]:
         value: Any = claim["measured"]
-        for part in key.split(".", 1):  # one level of nesting; a K value such as "0.5" stays one key
-            value = value[part]
-        out[key] = value
+        rest = path
+        while rest:
+            key = next(k for k in sorted(value, key=len, reverse=True) if rest == k or rest.startswith(k + "."))
+            value, rest = value[key], rest[len(key) + 1 :]
+        out[path] = value
     return out
 
 
@@ -302,7 +306,6 @@ def learning_claim(
     failed = {n: (not_started or {}).get(n, 0) for n in by_prior}
     sizes = sorted(by_prior, key=int)
     by_survey: dict[str, Any] = {}
-    flat: dict[str, Any] = {}
     holds = []
     for n in sizes:
         learned = by_prior[n]
@@ -310,9 +313,6 @@ def learning_claim(
         err = paired(reference, learned, rmse)
         ok = bool(learned) and bool(reference) and not below_zero(conn) and not above_zero(err) and failed[n] == 0
         holds.append(ok)
-        flat[f"survey_{n}_connected_minus_reference"] = conn
-        flat[f"survey_{n}_rmse_minus_reference_m"] = err
-        flat[f"survey_{n}_not_started"] = failed[n]
         by_survey[n] = {
             "holds": ok,
             "not_started": failed[n],
@@ -332,7 +332,11 @@ def learning_claim(
         f"{reference_name} map, at every survey size",
         "verdict": verdict(holds) if holds else "disagrees",
         "runs": len(reference),
-        "decided_by": list(flat),
+        "decided_by": [
+            f"by_survey.{n}.{part}"
+            for n in sizes
+            for part in ("connected_learned_minus_reference", "rmse_learned_minus_reference_m", "not_started")
+        ],
         "not_started": sum(failed.values()),
         "preset": preset,
         "reference": reference_name,
@@ -343,7 +347,6 @@ def learning_claim(
             "rmse_m_reference": nonnegative_interval([rmse(s) for s in reference]),
             "convergence_step_reference": nonnegative_interval([convergence(s) for s in reference]),
             "map_rmse_db_reference": nonnegative_interval([map_rmse(s) for s in reference]),
-            **flat,
             "by_survey": by_survey,
         },
     }
@@ -380,9 +383,10 @@ def awareness_claim(by_k: dict[str, dict[str, dict[str, Summaries]]]) -> dict[st
             above_zero(rows[smallest]["error_aware_minus_unaware_m"]),
         ]
         measured[k] = {"judged_at": smallest, "by_point": rows}
-        decided += [f"{k}.connected_aware_minus_unaware", f"{k}.error_aware_minus_unaware_m"]
-        measured[k]["connected_aware_minus_unaware"] = rows[smallest]["connected_aware_minus_unaware"]
-        measured[k]["error_aware_minus_unaware_m"] = rows[smallest]["error_aware_minus_unaware_m"]
+        decided += [
+            f"{k}.by_point.{smallest}.{name}"
+            for name in ("connected_aware_minus_unaware", "error_aware_minus_unaware_m")
+        ]
     first = next(iter(by_k.values()), {})
     runs = len(next(iter(first.values()), {}).get(AWARE, [])) if first else 0
     return {

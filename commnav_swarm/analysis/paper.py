@@ -514,8 +514,8 @@ def _measured_text(c: dict[str, Any]) -> str:
             )
             parts.append(
                 f"K = {k}, {at['judged_at']} (smallest margin): {controllers}; paired {claims.AWARE} − "
-                f"{claims.UNAWARE}: connected {_number(at['connected_aware_minus_unaware'], ' %', 100, 1)}, error "
-                f"{_number(at['error_aware_minus_unaware_m'], ' m', digits=3)}"
+                f"{claims.UNAWARE}: connected {_number(row['connected_aware_minus_unaware'], ' %', 100, 1)}, error "
+                f"{_number(row['error_aware_minus_unaware_m'], ' m', digits=3)}"
             )
         return "**extension, not in the paper** — " + "; ".join(parts) + " (every γ0: `ext_awareness.csv`)"
     if fig in ("6", "9"):
