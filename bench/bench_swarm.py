@@ -1,13 +1,20 @@
-"""The swarm as processes: lockstep steps/s against the cost of bare Zenoh hops, proxy throughput, recorder
-completeness and memory per node — all measured in this run (the machine is shared and noisy).
+"""The swarm as processes: lockstep steps/s against the cost of bare Zenoh hops, CPU per robot per step, real time
+at scale, proxy throughput, recorder completeness and memory per node — all measured in this run (the machine is
+shared and noisy).
 
-Run: ``python bench/bench_swarm.py [--steps 400] [--robots 4,16,32] [--runtime-ab]``.
-Scale goals, each printed beside its figure: a lockstep step at N = 4 ≤ 2× the critical path of bare hops
-measured in the same run; ≥ 100 steps/s at N = 32; N = 64 (preset swarm64) in real time at 10 Hz with ≤ 1 % of
-packets late (the summary's ``late_fraction`` or, if larger, ``uplinks.missed_fraction``: the uplinks a late node
-never sent); N = 128 (preset swarm128) lockstep completes with ≤ 80 MB peak RSS per node. Every run also prints
-the CPU each process spent per step (from /proc, between the first and the last tick) and the deliveries per step
-(what the nodes say they received), so the remaining time is attributable.
+Run: ``python bench/bench_swarm.py [--steps 400] [--robots 4,32] [--realtime-steps 150] [--large-steps 100]``.
+Goals, each printed beside its figure:
+
+* CPU per robot per step ≤ 0.3 ms at N = 32 (lockstep fig3; the robots' CPU from /proc over the run / N / steps);
+* lockstep fig3: N = 4 ≥ 500 steps/s, N = 32 ≥ 100 steps/s;
+* real time: swarm64 at 10 Hz and swarm128 at 5 Hz with ≤ 1 % late — the summary's ``late_fraction`` or, if larger,
+  ``uplinks.missed_fraction`` (the uplinks a late node never sent) — and a connected fraction within 1 point of the
+  same scenario, seed and steps in lockstep (run here too);
+* no regression: every lockstep run's ``history_sha256`` equals ``commnav sim``'s (computed in this process), peak RSS
+  ≤ 80 MB per node.
+
+Every run also prints the CPU each process spent per step (from /proc, between the first and the last tick) and
+the deliveries per step (what the nodes say they received), so the remaining time is attributable.
 """
 
 from __future__ import annotations
@@ -28,7 +35,7 @@ from pathlib import Path
 import numpy as np
 from mcap.reader import make_reader
 
-from commnav_swarm import metrics
+from commnav_swarm import metrics, sim
 from commnav_swarm.bus.zenoh_bus import NODE_RUNTIME_ENV
 from commnav_swarm.launch.supervisor import free_tcp_port
 from commnav_swarm.protocol.messages import encode
@@ -292,9 +299,11 @@ def goal(text: str, met: bool) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--steps", type=int, default=400)
-    parser.add_argument("--robots", default="4,16,32", help="lockstep fig3 runs (N = 4 and 32 give two goals)")
+    parser.add_argument("--robots", default="4,32", help="lockstep fig3 runs (N = 4 and 32 give the goals)")
     parser.add_argument("--pings", type=int, default=2000)
-    parser.add_argument("--realtime-steps", type=int, default=150, help="N = 64 at 10 Hz (0 skips it)")
+    parser.add_argument(
+        "--realtime-steps", type=int, default=150, help="swarm64 at 10 Hz and swarm128 at 5 Hz (0 skips them)"
+    )
     parser.add_argument("--large-steps", type=int, default=100, help="N = 128 lockstep (0 skips it)")
     parser.add_argument(
         "--runtime-ab", action="store_true", help="also run N = 4 and 32 with Zenoh's default runtime in the nodes"
@@ -323,6 +332,7 @@ def main() -> None:
         runs = {}
         for n in (int(x) for x in args.robots.split(",") if x):
             runs[n] = scale_run(f"fig3 lockstep, N = {n:>3}", n, args.steps, tmp, "--scenario", "fig3")
+            goals.append(same_digest(f"fig3 lockstep, N = {n}", runs[n], "fig3", n, args.steps))
         if args.runtime_ab:
             default_env = {**os.environ, NODE_RUNTIME_ENV: ""}
             for n in (4, 32):
@@ -336,34 +346,20 @@ def main() -> None:
                     env=default_env,
                 )
         if 4 in runs:
-            ratio = (1 / runs[4]["steps_per_s"]) / critical
-            goals.append(
-                goal(f"N = 4 lockstep step = {ratio:.1f}× the critical path of bare hops (goal ≤ 2×)", ratio <= 2)
-            )
+            rate = runs[4]["steps_per_s"]
+            ratio = (1 / rate) / critical
+            print(f"N = 4 lockstep step = {ratio:.1f}× the critical path of bare hops")
+            goals.append(goal(f"N = 4 lockstep: {rate:.0f} steps/s (goal ≥ 500)", rate >= 500))
         if 32 in runs:
             rate = runs[32]["steps_per_s"]
             goals.append(goal(f"N = 32 lockstep: {rate:.0f} steps/s (goal ≥ 100)", rate >= 100))
-        if args.realtime_steps:
-            r = scale_run(
-                "swarm64 real time 10 Hz, N =  64",
-                None,
-                args.realtime_steps,
-                tmp,
-                "--scenario",
-                "swarm64",
-                "--clock",
-                "realtime",
-                "--rate",
-                "10",
-            )
-            s = r["summary"]  # late: the envelopes past their deadline and the uplinks a late node never sent
-            late = metrics.emulator_lateness(s.get("late_fraction"), s.get("uplinks", {}).get("missed_fraction"))
-            steps_done = s["steps"]
-            ok = late is not None and late <= metrics.LATE_WARNING_SHARE and steps_done == args.realtime_steps
-            late_text = "n/a" if late is None else f"{100 * late:.2f} %"
+            per_robot_ms = 1e3 * runs[32]["cpu_per_step_s"].get("robot", 0.0) / 32
             goals.append(
-                goal(f"N = 64 real time at 10 Hz: {steps_done} steps, late packets {late_text} (goal ≤ 1 %)", ok)
+                goal(f"N = 32 lockstep: CPU per robot per step {per_robot_ms:.2f} ms (goal ≤ 0.3)", per_robot_ms <= 0.3)
             )
+        for preset, rate_hz, steps in (("swarm64", 10, args.realtime_steps), ("swarm128", 5, args.realtime_steps)):
+            if steps:
+                goals.extend(realtime_goals(preset, rate_hz, steps, tmp))
         if args.large_steps:
             r = scale_run("swarm128 lockstep, N = 128", None, args.large_steps, tmp, "--scenario", "swarm128")
             worst = max(r["peak_rss_mb"].values())
@@ -377,9 +373,39 @@ def main() -> None:
             )
     rate = proxy_throughput(phases=40)
     print(f"proxy work per packet (SNR sampling + decision + encoding): {rate / 1e3:.0f} k packets/s")
-    print("scale goals (issue 13), measured in this run:")
+    print("scale goals (issue 24), measured in this run:")
     for line in goals:
         print("  " + line)
+
+
+def same_digest(label: str, r: dict, preset: str, robots: int | None, steps: int) -> str:
+    """The lockstep run's digest against the in-process simulator's for the same scenario (no regression)."""
+    scn, env = prepare(preset, steps=steps, robots=robots)
+    expected = sim.run(scn, env).digest()
+    return goal(f"{label}: history_sha256 equals commnav sim's", r["summary"]["history_sha256"] == expected)
+
+
+def realtime_goals(preset: str, rate_hz: int, steps: int, tmp: Path) -> list[str]:
+    """``preset`` in real time at ``rate_hz``: the emulator's own lateness (≤ 1 %) and its connected fraction
+    against the same run in lockstep (within 1 point)."""
+    label = f"{preset} real time {rate_hz} Hz"
+    r = scale_run(label, None, steps, tmp, "--scenario", preset, "--clock", "realtime", "--rate", str(rate_hz))
+    lock = scale_run(f"{preset} lockstep (reference)", None, steps, tmp, "--scenario", preset)
+    s = r["summary"]  # late: the envelopes past their deadline and the uplinks a late node never sent
+    late = metrics.emulator_lateness(s.get("late_fraction"), s.get("uplinks", {}).get("missed_fraction"))
+    ok = late is not None and late <= metrics.LATE_WARNING_SHARE and s["steps"] == steps
+    late_text = "n/a" if late is None else f"{100 * late:.2f} %"
+    connected = statistics.fmean(s["connected_fraction"])
+    reference = statistics.fmean(lock["summary"]["connected_fraction"])
+    gap = 100 * abs(connected - reference)
+    return [
+        goal(f"{label}: {s['steps']} steps, late packets {late_text} (goal ≤ 1 %)", ok),
+        goal(
+            f"{label}: connected fraction {connected:.3f} against {reference:.3f} in lockstep, {gap:.1f} points "
+            "apart (goal ≤ 1)",
+            gap <= 1.0,
+        ),
+    ]
 
 
 if __name__ == "__main__":
