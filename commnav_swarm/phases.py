@@ -68,6 +68,7 @@ class Phase:
     publishes: tuple[str, ...]  # key families
     share: float  # real time: the fraction of the step period at which the phase runs
     on_arrival: ArrivalFn | None = None  # real time: each input handled on arrival instead of at ``share``
+    ahead: bool = False  # it runs for the next step, right after its role's row before it (see below)
 
     def inputs_from(self, msg: Message) -> bool:
         """Is ``msg`` (of this phase's key family) an input of this phase? An outbox names the phase that sent it;
@@ -85,13 +86,25 @@ def _tick(ctx: StepContext, w: world.WorldState, _inputs: list[Message]) -> tupl
     return w, [(ctx.keys.tick, tick)]
 
 
-def _sense(ctx: StepContext, s: robot.RobotState, _inputs: list[Message]) -> tuple[robot.RobotState, list[Output]]:
+def _adopt(ctx: StepContext, s: robot.RobotState) -> robot.RobotState:
+    """The world keeps a robot whose report came late where it last knew it (real time): adopt that position."""
     assert ctx.tick is not None
-    if ctx.late_ok:  # the world keeps a robot whose report came late where it last knew it: adopt that position
-        position = dict(zip(ctx.tick.robots, ctx.tick.positions_m, strict=True))[s.robot]
-        s = dataclasses.replace(s, position_m=position)
+    if not ctx.late_ok:
+        return s
+    position = dict(zip(ctx.tick.robots, ctx.tick.positions_m, strict=True))[s.robot]
+    return s if position == s.position_m else dataclasses.replace(s, position_m=position)
+
+
+def _sense(ctx: StepContext, s: robot.RobotState, _inputs: list[Message]) -> tuple[robot.RobotState, list[Output]]:
+    """Sense step ``ctx.step``: on its own tick (the robot's first step), or — the usual case — right after acting
+    on the step before, on that step's tick, which carries the target this step's sensors read; then the robot is
+    where it moved itself (a late report is adopted at the next act, once the tick says where the world kept it)."""
+    assert ctx.tick is not None
+    ahead = ctx.tick.step < ctx.step
+    if not ahead:
+        s = _adopt(ctx, s)
     env = ctx.env
-    s, packets = robot.sense(s, ctx.tick, env.sensing, env.geometry)
+    s, packets = robot.sense(s, ctx.tick, env.sensing, env.geometry, ahead=ahead)
     return s, [(ctx.keys.tx(ctx.me), outbox(ctx.step, ctx.me, SENSE, packets))]
 
 
@@ -144,6 +157,7 @@ def _fuse(ctx: StepContext, b: base.BaseState, inboxes: list[Message]) -> tuple[
 def _act(ctx: StepContext, s: robot.RobotState, inboxes: list[Message]) -> tuple[robot.RobotState, list[Output]]:
     assert ctx.tick is not None
     env = ctx.env
+    s = _adopt(ctx, s)
     s, report = robot.act(s, ctx.tick, _packets(inboxes, ctx.me), env.control, env.geometry, env.knowledge)
     return s, [(ctx.keys.report(s.robot), report)]
 
@@ -157,15 +171,24 @@ def _advance(ctx: StepContext, w: world.WorldState, reports: list[Message]) -> t
 
 PHASES: tuple[Phase, ...] = (
     Phase(TICK, WORLD, _tick, None, None, ("tick",), 0.0),
-    Phase(SENSE, ROBOT, _sense, None, None, ("tx/<src>",), 0.0),
     Phase(ROUTE_UP, CHANNEL, _route_up, "tx/<src>", SENSE, ("rx/<dst>", "links"), 1.0, _route_now),
     Phase(FUSE, BASE, _fuse, "rx/<dst>", ROUTE_UP, ("tx/<src>", "estimate", "map"), 0.4),
     Phase(ROUTE_DOWN, CHANNEL, _route_down, "tx/<src>", FUSE, ("rx/<dst>", "links"), 1.0, _route_now),
     Phase(ACT, ROBOT, _act, "rx/<dst>", ROUTE_DOWN, ("report/<robot>",), 0.8),
+    Phase(SENSE, ROBOT, _sense, None, None, ("tx/<src>",), 0.8, ahead=True),
     Phase(ADVANCE, WORLD, _advance, "report/<robot>", ACT, (), 1.0),
 )  # fmt: skip
 """The phases of a step, in the order they run: name, role, step function, inputs (key family, publishing phase),
-outputs, real-time share of the period, and (real time) what is done with each input on arrival instead."""
+outputs, real-time share of the period, (real time) what is done with each input on arrival instead, and whether
+it runs ahead.
+
+A row that runs **ahead** waits for nothing and runs for step k+1, in the same wake-up as its role's row before it
+in step k, with step k's tick (which carries what it needs of step k+1: the target x[k+1], ``Tick.next_target_m``),
+and never after the last step; a node's first step — tick 0, or the step a restarted robot is readmitted at — runs
+it for that step first, on that step's tick (the prologue). So a robot acts on step k's inbox, reports, and senses
+step k+1 and sends its outbox at once: it wakes once per step, on its inbox, and finds the next tick already there
+when the next inbox comes (the proxy routed with it). Its outbox of step k+1 reaches the proxy before tick k+1;
+the proxy files it under step k+1 (lockstep) or holds it until that tick arrives (real time)."""
 
 PHASE = {p.name: p for p in PHASES}
 
@@ -173,6 +196,14 @@ PHASE = {p.name: p for p in PHASES}
 def phases_of(role: str) -> tuple[Phase, ...]:
     """The rows of ``role``, in step order."""
     return tuple(p for p in PHASES if p.role == role)
+
+
+def runs_for(phase: Phase, step: int, steps: int) -> int | None:
+    """The step that ``phase``, run in step ``step`` of a run of ``steps``, is for (None: it does not run then):
+    the step itself, or the next one for a row that runs ahead (none after the last step)."""
+    if not phase.ahead:
+        return step
+    return step + 1 if step + 1 < steps else None
 
 
 def phase_of(name: str) -> Phase:

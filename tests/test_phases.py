@@ -26,7 +26,9 @@ def test_every_phase_reads_and_publishes_what_the_key_table_allows_its_role() ->
         if phase.waits is not None:
             assert keyspace.reading(phase.waits, phase.role, name) in keyspace.subscriptions(phase.role, name)
             assert phase.waits in PHASE[phase.after].publishes, f"{phase.name} waits for what {phase.after} publishes"
-            assert PHASES.index(PHASE[phase.after]) < PHASES.index(phase), "inputs come from an earlier phase"
+            source = PHASE[phase.after]
+            if not source.ahead:  # a row that runs ahead sends in the step before, so any row may read it
+                assert PHASES.index(source) < PHASES.index(phase), "inputs come from an earlier phase"
 
 
 def test_every_role_with_phases_has_a_state_and_every_phase_a_role() -> None:

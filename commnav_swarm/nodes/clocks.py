@@ -53,6 +53,7 @@ class Lockstep:
     processes reproduce the in-process simulator bit for bit."""
 
     late_ok = False
+    inputs_follow_tick = True  # a phase's inputs of a step come only after its tick, from every live sender
 
     def begin(self) -> None:
         pass
@@ -91,6 +92,7 @@ class RealTime:
     """A phase runs at its share of the step period (the tick's wall clock) with whatever has arrived."""
 
     late_ok = True
+    inputs_follow_tick = False  # a robot whose packets were all dropped gets no inbox: wait for the tick itself
 
     def __init__(self, period_s: float) -> None:
         self.period_s = period_s

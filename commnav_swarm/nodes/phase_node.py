@@ -29,7 +29,7 @@ from commnav_swarm.nodes.common import SETTLE_S, TICK, TICK_WINDOW
 from commnav_swarm.nodes.roster import Roster
 from commnav_swarm.nodes.runtime import Inbound, Liveness, NodeRuntime, Stopped
 from commnav_swarm.options import NodeOptions
-from commnav_swarm.phases import PHASE, Phase, StepContext, phases_of, senders, wait_factor
+from commnav_swarm.phases import PHASE, Phase, StepContext, phases_of, runs_for, senders, wait_factor
 from commnav_swarm.processes import ROLE, Role
 from commnav_swarm.protocol import events, keyspace
 from commnav_swarm.protocol.keys import WORLD, node_robot, robot_node
@@ -73,6 +73,7 @@ class PhaseNode:
         self.seen_tick = False
         self.late: list[float] = []
         self.inputs: dict[tuple[int, str], dict[str, list[Message]]] = {}  # (step, phase) → sender → inputs
+        self.early: dict[int, list[tuple[Phase, Inbound]]] = {}  # real time: inputs of a step whose tick is to come
         self.ran: set[tuple[int, str]] = set()  # (step, phase) already run
         self.gone: set[str] = set()  # nodes whose liveliness token was withdrawn (and has not come back)
         self.last_tick: Tick | None = None
@@ -103,6 +104,8 @@ class PhaseNode:
                 self.ticks[msg.step] = msg  # type: ignore[assignment]
                 if msg.wall_time_s is not None and msg.period_s is not None:  # type: ignore[attr-defined]
                     self.periods[msg.step] = (msg.wall_time_s, msg.period_s)  # type: ignore[attr-defined]
+                for phase, early in self.early.pop(msg.step, []):  # held until their step's tick came: now
+                    self.arrive(phase, early.msg, msg)  # type: ignore[arg-type]
         elif key == self.rt.keys.event(WORLD):
             self.finished |= msg.event == events.EventKind.RUN_COMPLETE  # type: ignore[attr-defined]
         else:
@@ -129,16 +132,23 @@ class PhaseNode:
             self.clock.late(self, phase, item, msg)
         elif self.clock.on_arrival(phase):
             tick = self.ticks.get(msg.step)
-            if tick is None:  # a step not begun here: an unknown tick
-                self.clock.late(self, phase, item, msg)
+            if tick is not None:
+                self.arrive(phase, msg, tick)
+            elif msg.step <= self.step + TICK_WINDOW:  # sent ahead of its step's tick (a robot's outbox): hold it
+                self.early.setdefault(msg.step, []).append((phase, item))
             else:
-                self.publish(phase.on_arrival(self.context(msg.step, tick), msg))  # type: ignore[misc]
+                self.clock.late(self, phase, item, msg)
         elif self.step_ok(item.key, msg.step):
             box = self.inputs.setdefault((msg.step, phase.name), {})
             if msg.sender in box and self.clock.one_per_sender():
                 self.rt.reject("duplicate", item.key, f"second {type(msg).__name__} from {msg.sender}")
             else:
                 box.setdefault(msg.sender, []).append(msg)
+
+    def arrive(self, phase: Phase, msg: Message, tick: Tick) -> None:
+        """Handle an input of a phase with an arrival function now (real time: the proxy routes an outbox)."""
+        assert phase.on_arrival is not None
+        self.publish(phase.on_arrival(self.context(msg.step, tick), msg))
 
     def step_ok(self, key: str, step: int) -> bool:
         """Accept messages of the current or the next step; count anything older or further ahead as rejected."""
@@ -204,9 +214,21 @@ class PhaseNode:
             self.pump_until(
                 lambda: self.step in self.ticks or self.finished or any(k > self.step for k in self.ticks),
                 time.monotonic() + 3600,
-                expect=TICK,
+                expect=self.tick_inlet(),
             )
         return not self.finished
+
+    def tick_inlet(self) -> str:
+        """The inlet to block on while the current step's tick is still to come: the tick's — except for a node
+        that already ran its rows ahead for this step (a robot that sensed it right after acting on the last one),
+        whose next input is its first phase's, which the clock may say comes only after the tick (lockstep: the
+        proxy routes a step with its tick, and sends every live robot an inbox). The node then blocks once, on that
+        input, and drains the tick on the way: one wake-up per step."""
+        first = self.phases[0]
+        ahead = any(p.ahead and (self.step, p.name) in self.ran for p in self.phases)
+        if ahead and first.waits is not None and self.clock.inputs_follow_tick and self.phase_input is not None:
+            return self.phase_input
+        return TICK
 
     # --- real-time bookkeeping ---------------------------------------------------------------------------------
 
@@ -254,17 +276,37 @@ class PhaseNode:
         self.ran.add((step, phase.name))
         self.clock.after(self, phase, step)
 
+    def run_ahead(self, phase: Phase, step: int, tick: Tick) -> None:
+        """A row that runs ahead, for ``step``, on ``tick`` (the tick of the step before, or the step's own in the
+        prologue): it waits for nothing and runs in the wake-up of the row before it."""
+        self.state, outputs = phase.run(self.context(step, tick), self.state, [])
+        self.publish(outputs)
+        self.ran.add((step, phase.name))
+
     def run_step(self, step: int) -> None:
         if self.source:
             wall = self.clock.wall(self, step)
             if wall is not None:
                 self.periods[step] = wall
+        tick = self.ticks.get(step)
+        for phase in self.phases:  # the prologue: this node's first step (or the first after it missed some)
+            if phase.ahead and (step, phase.name) not in self.ran and tick is not None:
+                self.run_ahead(phase, step, tick)
         for phase in self.phases:
-            self.run_phase(phase, step)
+            target = runs_for(phase, step, self.scn.steps)
+            if target is None:
+                continue
+            if phase.ahead and tick is not None:
+                self.run_ahead(phase, target, tick)
+            elif not phase.ahead:
+                self.run_phase(phase, step)
         self.rt.flush_relay(step)  # what this node relays of the step, for the recorder
         self.last_tick = self.ticks.pop(step, self.last_tick)
         self.ran = {r for r in self.ran if r[0] >= step}
         self.inputs = {k: v for k, v in self.inputs.items() if k[0] > step}
+        for k in [k for k in self.early if k <= step]:  # their step's tick never came here: late
+            for phase, item in self.early.pop(k):
+                self.clock.late(self, phase, item, item.msg)
         self.step = step + 1
 
     def start(self) -> None:

@@ -163,8 +163,7 @@ class Roster:
         assert self.state is not None
         for robot in sorted(self.rejoining):
             position = self.last_positions.pop(robot)
-            positions = {**self.state.positions_m, robot: position}
-            self.node.state = world.WorldState(self.state.step, self.state.target_m, dict(sorted(positions.items())))
+            self.node.state = world.with_positions(self.state, {**self.state.positions_m, robot: position})
             self.node.rt.log.info("robot %d rejoins at step %d", robot, self.node.step)
             rejoined = events.RobotRejoined(position_m=(float(position[0]), float(position[1])))
             self.node.rt.event(rejoined, robot_node(robot), step=self.node.step)

@@ -158,6 +158,7 @@ class NodeRuntime:
         self.last_step = 0  # the step of the latest message this node published (stamps its last relay)
         self.stop = threading.Event()
         self.rejects: Counter[str] = Counter()
+        self.waits = 0  # times the main thread blocked on an inlet (each ends in a wake-up)
         self._reject_lock = threading.Lock()
         self.bus: ZenohBus | None = None
         self.heartbeat = Heartbeat()
@@ -227,6 +228,7 @@ class NodeRuntime:
             received=self.received,
             relays=self.relays_sent,
             rejected=dict(self.rejects),
+            waits=self.waits,
             **(detail or {}),
         )
         try:
@@ -345,6 +347,7 @@ class NodeRuntime:
         self.waker.at(time.monotonic() + timeout_s)
         inlet = self.inlets[pattern]
         if self._held is None:
+            self.waits += 1
             sample = self.waker.wait(inlet)
             if sample is not None:
                 self._held = (inlet, sample)
@@ -378,6 +381,7 @@ class NodeRuntime:
             inlet = self.inlets.get(expect) if expect is not None else None
             if inlet is None:
                 inlet = next(iter(self.inlets.values()))
+            self.waits += 1
             sample = self.waker.wait(inlet)
             if sample is not None:
                 self._held = (inlet, sample)

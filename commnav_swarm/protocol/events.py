@@ -94,6 +94,9 @@ class Stopped(Detail, frozen=True, kw_only=True):
     """Relay envelopes it sent the recorder [count]."""
     rejected: dict[str, int] = {}
     """Reason → count of the inputs it rejected."""
+    waits: int = 0
+    """Times its main thread blocked waiting for an input, each ended by a wake-up [count] (a robot: about one per
+    step, on its inbox)."""
     written: dict[str, int] | None = None
     """The recorder: topic → messages written."""
     rejected_recorded: dict[str, int] | None = None

@@ -37,13 +37,18 @@ class Message(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=T
 class Tick(Message, kw_only=True):
     """World → all, opens step k: the clock and the ground truth physical sensors read (target, robot bodies).
 
+    It also carries x[k+1], the true target of the next step: the target's motion (Eq. 3) does not depend on the
+    robots, so a robot that has acted on step k's inbox senses step k+1 in the same wake-up instead of waiting for
+    the next tick (the schedule of :mod:`commnav_swarm.phases`). None in a recording made before it was sent.
+
     Under the real-time clock it also carries the wall-clock time it was published and the step period, from which
     every node derives its phase deadlines.
     """
 
-    description: ClassVar[str] = "step k begins: time, true target, live robots and their true positions"
+    description: ClassVar[str] = "step k begins: time, true target x[k] and x[k+1], live robots and their positions"
     t_s: float
     target_m: Point
+    next_target_m: Point | None = None  # x[k+1]: the truth the robots sense for the next step [m]
     robots: tuple[RobotId, ...]
     positions_m: tuple[Point, ...]
     wall_time_s: float | None = None

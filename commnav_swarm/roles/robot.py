@@ -62,12 +62,19 @@ def receive_map(s: RobotState, inbox: list[Packet], knowledge: Knowledge, geomet
     return s if chosen is current else replace(s, belief=chosen)
 
 
-def sense(s: RobotState, tick: Tick, sensing: Sensing, geometry: Geometry) -> tuple[RobotState, list[Packet]]:
-    """Measure x[k] and emit this step's uplink packets (and beacons when decentralized)."""
-    k = tick.step
+def sense(
+    s: RobotState, tick: Tick, sensing: Sensing, geometry: Geometry, *, ahead: bool = False
+) -> tuple[RobotState, list[Packet]]:
+    """Measure x[k] and emit step k's uplink packets (and beacons when decentralized), k the tick's step; ``ahead``:
+    step k+1's, measuring the x[k+1] the tick carries (a robot that has just acted on step k senses the next step
+    at once, from its new position, without waiting for the next tick)."""
+    k = tick.step + ahead
+    truth = tick.next_target_m if ahead else tick.target_m
+    if truth is None:
+        raise ValueError(f"tick {tick.step} carries no next target: it comes from a world of an earlier version")
     me = robot_node(s.robot)
     q = np.asarray(s.position_m)
-    z_m = measure(q, np.asarray(tick.target_m), sensing.params, sensing.seed, s.robot, k)
+    z_m = measure(q, np.asarray(truth), sensing.params, sensing.seed, s.robot, k)
     if s.local is None:
         msg = Measurement(step=k, sender=me, robot=s.robot, position_m=s.position_m, z_m=z_m)
         return s, [Packet(me, BASE, msg)]
