@@ -37,7 +37,7 @@ from commnav_swarm.roles import channel, robot, world
 from commnav_swarm.runs import prepare
 
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
-CENTRALIZED_HOPS = 6  # tick → robots → proxy → base → proxy → robots → world (report)
+CENTRALIZED_HOPS = 5  # tick → proxy → base → proxy → robots → world (report; the robots' outboxes went with theirs)
 
 SERVE_UNTIL_SIGTERM = """
 print("READY", flush=True)

@@ -10,9 +10,10 @@ import yaml
 
 import commnav_swarm
 from commnav_swarm.options import NodeOptions, node_argv
-from commnav_swarm.phases import PHASE, PHASES
+from commnav_swarm.phases import PHASE, PHASES, phases_of, runs_for
 from commnav_swarm.processes import ROLE, ROLES, spawn_order
 from commnav_swarm.protocol import keyspace
+from commnav_swarm.protocol.names import ACT, ROBOT, SENSE
 
 PACKAGE = Path(commnav_swarm.__file__).parent
 COMPOSE = PACKAGE.parent / "docker" / "compose.yaml"
@@ -75,3 +76,16 @@ def test_phase_names_are_spelled_in_one_place() -> None:
             continue
         spelled = [n.lineno for n in ast.walk(tree) if isinstance(n, ast.Constant) and n.value in names]
         assert not spelled, f"{path.relative_to(PACKAGE)} spells a phase name at lines {spelled}"
+
+
+def test_a_robot_acts_then_senses_the_next_step_in_the_same_wake_up() -> None:
+    """The robot's rows are act (waits for its inbox) then sense, run ahead for the next step: a row that runs
+    ahead waits for nothing and follows a row of its own role, and it runs for no step after the last."""
+    robot = phases_of(ROBOT)
+    assert [(p.name, p.ahead) for p in robot] == [(ACT, False), (SENSE, True)]
+    assert robot[0].waits is not None
+    for phase in (p for p in PHASES if p.ahead):
+        assert phase.waits is None and phase.after is None, phase.name
+        assert any(p.role == phase.role for p in PHASES[: PHASES.index(phase)]), phase.name
+    assert runs_for(PHASE[SENSE], 3, 10) == 4 and runs_for(PHASE[SENSE], 9, 10) is None
+    assert runs_for(PHASE[ACT], 9, 10) == 9

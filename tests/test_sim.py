@@ -163,3 +163,38 @@ def test_nlos_k_changes_a_run_whose_links_cross_an_obstacle(preset: str) -> None
 
 def test_nlos_k_changes_nothing_without_multipath() -> None:
     assert run("fig3", *SHADOWING_RING, "channel.nlos_k=0") == run("fig3", *SHADOWING_RING)
+
+
+def test_a_robot_senses_the_next_step_right_after_acting_and_never_after_the_last(tmp_path) -> None:
+    """The simulator runs the phase table's schedule: each robot's outbox of step k+1 is published right after its
+    report of step k and before tick k+1 (the tick of step k carried the target it senses), step 0's on tick 0,
+    and none after the last step."""
+    from mcap.reader import make_reader
+
+    from commnav_swarm.protocol.messages import Outbox, RobotReport, Tick, decode
+
+    scn, env = prepared("fig7", "steps=12")  # decentralized: outboxes hold the local estimate and a beacon
+    sim.run(scn, env, record=tmp_path / "run.mcap")
+    order: list[tuple[str, int, str]] = []  # (what, step, robot or "") in the order the messages were written
+    ticks: dict[int, Tick] = {}
+    with open(tmp_path / "run.mcap", "rb") as f:
+        for _schema, channel, msg in make_reader(f).iter_messages(log_time_order=False):
+            family = channel.topic.split("/")[1]
+            if family == "tick":
+                tick = decode(msg.data, Tick)
+                ticks[tick.step] = tick
+                order.append(("tick", tick.step, ""))
+            elif family == "tx" and channel.topic != "/tx/base":
+                order.append(("tx", decode(msg.data, Outbox).step, channel.topic.split("/")[2]))
+            elif family == "report":
+                order.append(("report", decode(msg.data, RobotReport).step, channel.topic.split("/")[2]))
+    robots = [str(j) for j in range(len(scn.robots))]
+    assert sorted(ticks) == list(range(12))
+    assert all(ticks[k].next_target_m == ticks[k + 1].target_m for k in range(11))  # x[k+1], sent a step early
+    for j in robots:
+        mine = [(what, k) for what, k, who in order if who in ("", j)]
+        assert mine[:2] == [("tick", 0), ("tx", 0)]  # the prologue: step 0's sense on tick 0
+        for k in range(11):
+            at = mine.index(("report", k))
+            assert mine[at + 1 : at + 3] == [("tx", k + 1), ("tick", k + 1)], (j, k)
+        assert ("tx", 12) not in mine and mine[-1] == ("report", 11)

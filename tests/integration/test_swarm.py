@@ -147,6 +147,19 @@ def test_recorder_drops_nothing(fig3_run) -> None:
         assert report is not None and per_sender[sender] == report.published, sender
 
 
+def test_a_robot_wakes_once_per_step(fig3_run) -> None:
+    """A robot acts on its inbox and senses the next step in the same wake-up, draining the tick that came before
+    the inbox instead of blocking on it: over a 200-step lockstep run each robot's main thread blocked about once
+    per step (a few more while the swarm came up and the run ended), not twice."""
+    _, _, record = fig3_run
+    stopped = {e.sender: e.detail_as(Stopped) for e in events(record) if e.event == EventKind.STOPPED}
+    robots = {sender: report for sender, report in stopped.items() if sender.isdigit()}
+    assert sorted(robots) == ["0", "1", "2", "3"]
+    for sender, report in robots.items():
+        assert report is not None and report.received > 2 * 200, sender  # every tick and inbox came
+        assert report.waits < 1.5 * 200, f"robot {sender} blocked {report.waits} times in 200 steps"
+
+
 def test_32_robots_in_lockstep_reproduce_the_simulator_with_a_complete_recording(tmp_path: Path) -> None:
     """At N = 32 (relayed outboxes, inboxes and reports; 36 processes), the same digest and summary as in process,
     and the recording holds every message each node says it published, on its own channel."""
@@ -316,6 +329,8 @@ def test_realtime_lateness_is_recorded_and_told_apart_from_channel_drops(tmp_pat
     assert missed[2] >= 8  # the frozen robot's ten periods (the others may miss some on a busy machine)
     assert uplinks["missed"] == sum(missed) and uplinks["missed_fraction"] == uplinks["missed"] / uplinks["due"]
     assert uplinks["due"] == uplinks["delivered"] + uplinks["dropped"] + uplinks["missed"]
+    # a robot sends step k+1's outbox when it acts in step k, before tick k+1: the proxy routed them on that tick
+    assert uplinks["delivered"] + uplinks["dropped"] > 0.9 * uplinks["due"]
     dropped = summary["packets"]["sent"] - summary["packets"]["delivered"]
     assert uplinks["dropped"] <= dropped  # the channel's drops are decisions; a missed uplink is none
     assert summary["late_envelopes"] > 0  # its queued envelopes, once it woke
