@@ -223,7 +223,12 @@ class PhaseNode:
         that already ran its rows ahead for this step (a robot that sensed it right after acting on the last one),
         whose next input is its first phase's, which the clock may say comes only after the tick (lockstep: the
         proxy routes a step with its tick, and sends every live robot an inbox). The node then blocks once, on that
-        input, and drains the tick on the way: one wake-up per step."""
+        input, and drains the tick on the way: one wake-up per step. After the last step no tick comes: it blocks
+        on the world's events, which announce the end of the run."""
+        if self.step >= self.scn.steps:
+            end = self.rt.keys.relative(self.rt.keys.event(WORLD))
+            if end in self.rt.inlets:
+                return end
         first = self.phases[0]
         ahead = any(p.ahead and (self.step, p.name) in self.ran for p in self.phases)
         if ahead and first.waits is not None and self.clock.inputs_follow_tick and self.phase_input is not None:
