@@ -13,7 +13,7 @@ from typing import Any
 from commnav_swarm.bus.memory import MemoryBus
 from commnav_swarm.environment import Environment
 from commnav_swarm.history import History, HistoryBuilder
-from commnav_swarm.phases import PHASES, StepContext
+from commnav_swarm.phases import PHASES, StepContext, runs_for
 from commnav_swarm.processes import ROLE, ROLES
 from commnav_swarm.protocol import keyspace
 from commnav_swarm.protocol.keys import WORLD, Keys, robot_node
@@ -103,8 +103,8 @@ def _run(scenario: Scenario, env: Environment, keys: Keys, bus: MemoryBus, build
         for ctx in ahead:
             ctx.step, ctx.tick = k + 1, None
         active = before_tick
-        for p, (_run_fn, opens, is_ahead) in enumerate(plan):
-            if is_ahead and k + 1 == steps:  # nothing is sensed after the last step
+        for p, (_, opens, is_ahead) in enumerate(plan):
+            if is_ahead and runs_for(PHASES[p], k, steps) is None:  # nothing is sensed after the last step
                 continue
             outputs = run_all(p, active[p])
             if opens:  # the phase that publishes the tick opens the step: its roster runs the robots' phases

@@ -68,7 +68,7 @@ def sense(
     """Measure x[k] and emit step k's uplink packets (and beacons when decentralized), k the tick's step; ``ahead``:
     step k+1's, measuring the x[k+1] the tick carries (a robot that has just acted on step k senses the next step
     at once, from its new position, without waiting for the next tick)."""
-    k = tick.step + ahead
+    k = tick.step + 1 if ahead else tick.step
     truth = tick.next_target_m if ahead else tick.target_m
     if truth is None:
         raise ValueError(f"tick {tick.step} carries no next target: it comes from a world of an earlier version")
