@@ -4,6 +4,7 @@ returns what a fresh computation does, and a run inside a sweep has the digest o
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -14,6 +15,7 @@ import pytest
 from commnav_swarm import environment
 from commnav_swarm.analysis.sweep import SweepSpec, point_overrides, points, run_sweep
 from commnav_swarm.model import navigation as nav
+from commnav_swarm.model.motion import robots_within_reach, shielded_step
 from commnav_swarm.runs import prepare
 from commnav_swarm.scenario import ScenarioError
 from tests.test_navigation import PARAMS, random_world
@@ -163,3 +165,88 @@ def test_a_run_inside_a_sweep_has_the_digest_of_the_same_run_alone(tmp_path) -> 
         searched += sum(alone["random_search_steps"])
         dropped += alone["packets"]["sent"] - alone["packets"]["delivered"]
     assert searched > 0 and dropped > 0  # the grid holds runs where packets drop and robots search
+
+
+def _crowd(rng: np.random.Generator, n: int, pitch_m: float, obstacles: int) -> tuple:
+    """n robots (radius 0.3–0.9 m) jittered about a square lattice of ``pitch_m`` (no two in contact when the pitch
+    is at least 2 m), ``obstacles`` obstacles beyond it, and the safe disc around them all."""
+    side = math.ceil(math.sqrt(n))
+    cells = np.array([(i % side, i // side) for i in range(n)], dtype=float)
+    radii = rng.uniform(0.3, 0.9, n)
+    slack = np.maximum(pitch_m / 2 - radii - 0.05, 0.0)[:, None]
+    q = (cells - (side - 1) / 2) * pitch_m + rng.uniform(-1.0, 1.0, (n, 2)) * slack
+    span = side * pitch_m / 2 + 2.0
+    angles = rng.uniform(0, 2 * math.pi, obstacles)
+    centres = np.stack([np.cos(angles), np.sin(angles)], axis=1) * (span + 2.0)
+    world = nav.NavWorld(centres.reshape(-1, 2), np.full(obstacles, 1.0), np.zeros(2), span + 6.0)
+    return q, radii, world
+
+
+def _steps(rng: np.random.Generator, n: int, scale_m: float = 1.5) -> np.ndarray:
+    """Random steps of up to ~2 × ``scale_m`` (a sixth of them zero): at the default, long enough that the shield
+    often binds in a crowd."""
+    u = rng.normal(size=(n, 2)) * rng.uniform(0.0, scale_m, (n, 1))
+    u[rng.uniform(size=n) < 1 / 6] = 0.0
+    return u
+
+
+@pytest.mark.parametrize("on_arrays", [False, True])
+@pytest.mark.parametrize("n", [2, 5, 16, 40])
+def test_the_proximity_check_near_bodies_only_answers_as_against_every_body(
+    monkeypatch: pytest.MonkeyPatch, on_arrays: bool, n: int
+) -> None:
+    """The planner's proximity check looks only at the bodies within reach of each step, yet answers exactly what
+    the shield against every known body answers: each robot's step passes unchanged, or the check fails."""
+    monkeypatch.setattr(nav, "CANDIDATES_ON_ARRAYS", 0 if on_arrays else 10**9)
+    rng = np.random.default_rng(n)
+    answers = set()
+    for trial in range(40):
+        q, radii, world = _crowd(rng, n, 2.0 + trial % 3, trial % 4)
+        u = _steps(rng, n, (1.5, 0.2, 0.02)[trial % 3])
+        robots = rng.permutation(n)[: max(1, n // 2)]
+        known = np.sort(rng.permutation(n)[: max(1, (3 * n) // 4)])
+        statics = list(world.obstacle_discs)
+        centre = (float(world.disc_center_m[0]), float(world.disc_center_m[1]))
+        everyone = all(
+            shielded_step(
+                tuple(q[i]),
+                float(radii[i]),
+                tuple(u[i]),
+                [(q[j][0], q[j][1], float(radii[j])) for j in known.tolist() if j != i],
+                statics,
+                centre,
+                world.disc_radius_m,
+            )
+            == tuple(u[i])
+            for i in robots.tolist()
+        )
+        ok = nav.proximity_ok(q, radii, u[robots], robots, known, world)
+        assert ok == everyone
+        answers.add(ok)
+    assert answers == {True, False}  # the trials exercise both answers
+
+
+@pytest.mark.parametrize("n", [2, 8, 32, 64])
+def test_the_shield_against_the_robots_within_reach_is_the_shield_against_all(n: int) -> None:
+    """A robot's shield takes the others from its tick through a cheap reach test: the step it takes is bit for bit
+    the step against every other robot, in crowds where the shield binds and in sparse swarms where it does not."""
+    rng = np.random.default_rng(1000 + n)
+    shortened = 0
+    for trial in range(30):
+        q, radii, world = _crowd(rng, n, 2.0 + 2.0 * (trial % 5), trial % 3)
+        u = _steps(rng, n)
+        ids = tuple(range(n))
+        positions = tuple((float(x), float(y)) for x, y in q)
+        radius = tuple(float(r) for r in radii)
+        centre = (float(world.disc_center_m[0]), float(world.disc_center_m[1]))
+        for i in ids:
+            step = (float(u[i, 0]), float(u[i, 1]))
+            every = [(x, y, radius[j]) for j, (x, y) in zip(ids, positions, strict=True) if j != i]
+            near = robots_within_reach(positions[i], radius[i], step, i, ids, positions, radius)
+            args = (positions[i], radius[i], step)
+            rest = (list(world.obstacle_discs), centre, world.disc_radius_m)
+            taken = shielded_step(*args, every, *rest)
+            assert np.float64(shielded_step(*args, near, *rest)).tobytes() == np.float64(taken).tobytes()
+            assert len(near) <= len(every)
+            shortened += taken != step
+    assert shortened > 0

@@ -16,12 +16,16 @@ edge along û. It binds only close to contact, never changes a step's direction,
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 from commnav_swarm.model.keyed_random import Purpose, uniforms
 
 ROBOT_GAP_SHARE = 0.45
 STATIC_GAP_SHARE = 0.9
 SAFETY_MARGIN_M = 0.1
+REACH_SLACK_M = 1e-9
+"""Added to every reach bound, so that a body a rounding error beyond it is still looked at (the bounds below are
+exact inequalities of real numbers; float rounding moves them by far less than this)."""
 
 
 def random_search_step(seed: int, robot: int, step: int, length_m: float) -> tuple[float, float]:
@@ -29,6 +33,44 @@ def random_search_step(seed: int, robot: int, step: int, length_m: float) -> tup
     (u,) = uniforms(seed, Purpose.RANDOM_SEARCH, robot, 0, step, 1)
     angle = 2.0 * math.pi * u
     return (length_m * math.cos(angle), length_m * math.sin(angle))
+
+
+def reach_m(length_m: float) -> float:
+    """How far beyond contact (gap = distance − both radii) a body can make the shield shorten a step of
+    ``length_m``: the shield caps L (û·n) at share × (gap − margin) with û·n ≤ 1, so a body binds only if
+    gap < margin + L / share (the smaller share: any body). Beyond it the shield leaves the step as it is."""
+    return SAFETY_MARGIN_M + length_m / min(ROBOT_GAP_SHARE, STATIC_GAP_SHARE) + REACH_SLACK_M
+
+
+def robots_within_reach(
+    position_m: tuple[float, float],
+    radius_m: float,
+    step_m: tuple[float, float],
+    me: int,
+    robots: Sequence[int],
+    positions_m: Sequence[tuple[float, float]],
+    radii: Sequence[float],
+) -> list[tuple[float, float, float]]:
+    """(x, y, radius) of the robots (``robots[i]`` at ``positions_m[i]``, radius ``radii[robots[i]]``) other than
+    ``me`` that the shield of a step ``step_m`` from ``position_m`` could have to look at: :func:`shielded_step`
+    against these returns exactly what it returns against all of them, since a body farther than
+    :func:`reach_m` beyond contact never shortens the step, and the shortest cap is a minimum (order-free).
+
+    One bounding-box test per robot (two subtractions' worth of comparisons, no square root): a body whose
+    |Δx| or |Δy| reaches the reach plus both radii is that far away. An unknown (NaN) position is kept, as the
+    shield itself would look at it. In step order, so the list is what the caller would have built."""
+    ux, uy = step_m
+    length = math.hypot(ux, uy)
+    if length == 0.0:
+        return []  # the shield returns a zero step without looking at any body
+    box = reach_m(length) + radius_m + max(radii, default=0.0) + REACH_SLACK_M
+    qx, qy = position_m
+    lo_x, hi_x, lo_y, hi_y = qx - box, qx + box, qy - box, qy + box
+    return [
+        (x, y, radii[j])
+        for j, (x, y) in zip(robots, positions_m, strict=True)
+        if not (x <= lo_x or x >= hi_x or y <= lo_y or y >= hi_y) and j != me
+    ]
 
 
 def shielded_step(

@@ -44,7 +44,11 @@ from functools import lru_cache
 
 import numpy as np
 
-from commnav_swarm.model.motion import ROBOT_GAP_SHARE, SAFETY_MARGIN_M, STATIC_GAP_SHARE, shielded_step
+from commnav_swarm.model.motion import (
+    REACH_SLACK_M,
+    reach_m,
+    shielded_step,
+)
 
 MAX_HALVINGS = 12
 """Backtracking halvings of a step before the robot stands still (0.5 m / 2¹² ≈ 0.1 mm)."""
@@ -513,31 +517,78 @@ def _proximity_ok(
     known_l: list[int],
     world: NavWorld,
 ) -> bool:
-    """:func:`proximity_ok` on plain floats and index lists (rows of ``u`` are (ux, uy))."""
+    """:func:`proximity_ok` on plain floats and index lists (rows of ``u`` are (ux, uy)).
+
+    Each robot looks only at the known bodies that pass a bounding-box test (:func:`_candidates`): a body it
+    leaves out is beyond the reach of the step (:func:`~commnav_swarm.model.motion.reach_m`), so it neither makes
+    the robot "near" nor shortens its step, and the answer is the one a check against every known body gives —
+    at a cost that grows with the bodies near each robot instead of with all of them."""
     statics = list(world.obstacle_discs)
     cx0, cy0 = world._disc_center
-    share = min(ROBOT_GAP_SHARE, STATIC_GAP_SHARE)
-    for (ux, uy), i in zip(u, robots, strict=True):
+    r_c = world.disc_radius_m
+    candidates = _candidates(ql, rl, u, robots, known_l)
+    for row, ((ux, uy), i) in enumerate(zip(u, robots, strict=True)):
         length = math.sqrt(ux * ux + uy * uy)
         if length == 0.0:
             continue
-        reach = SAFETY_MARGIN_M + length / share + 1e-9
+        reach = reach_m(length)
         qx, qy = ql[i]
         ri = rl[i]
-        others = [(ql[j][0], ql[j][1], rl[j]) for j in known_l if j != i]
+        others = [(ql[j][0], ql[j][1], rl[j]) for j in candidates[row]]
         # "not gap > reach" (not "gap <= reach"): an unknown (NaN) gap takes the exact check.
-        near = not world.disc_radius_m - ri - math.hypot(qx - cx0, qy - cy0) > reach
+        near = not r_c - ri - math.hypot(qx - cx0, qy - cy0) > reach
         if not near:
             for ox, oy, ro in others + statics:
                 if not math.hypot(ox - qx, oy - qy) - ro - ri > reach:
                     near = True
                     break
-        if near and shielded_step((qx, qy), ri, (ux, uy), others, statics, (cx0, cy0), world.disc_radius_m) != (
-            ux,
-            uy,
-        ):
+        if near and shielded_step((qx, qy), ri, (ux, uy), others, statics, (cx0, cy0), r_c) != (ux, uy):
             return False
     return True
+
+
+CANDIDATES_ON_ARRAYS = 256
+"""From this many (robot, known body) pairs :func:`_candidates` runs its test on arrays (one NumPy pass instead of
+a Python comparison per pair: ~10× faster at N = 64); below, on plain floats. Both keep the same bodies."""
+
+
+def _candidates(
+    ql: list[list[float]], rl: list[float], u: list, robots: list[int], known_l: list[int]
+) -> list[list[int]]:
+    """Per robot (row of ``u``), the known bodies j ≠ i in ``known_l`` order that its shield may have to look at:
+    those whose |Δx| and |Δy| are both below the step's reach plus both radii (NaN positions kept), a superset of
+    those within reach (:func:`~commnav_swarm.model.motion.robots_within_reach`)."""
+    if not known_l:
+        return [[] for _ in robots]
+    r_max = max(rl[j] for j in known_l)
+    if len(robots) * len(known_l) < CANDIDATES_ON_ARRAYS:
+        out = []
+        for (ux, uy), i in zip(u, robots, strict=True):
+            box = reach_m(math.sqrt(ux * ux + uy * uy)) + rl[i] + r_max + REACH_SLACK_M
+            qx, qy = ql[i]
+            lo_x, hi_x, lo_y, hi_y = qx - box, qx + box, qy - box, qy + box
+            out.append(
+                [
+                    j
+                    for j in known_l
+                    if not (ql[j][0] <= lo_x or ql[j][0] >= hi_x or ql[j][1] <= lo_y or ql[j][1] >= hi_y) and j != i
+                ]
+            )
+        return out
+    q = np.array(ql, dtype=float)
+    known = np.array(known_l, dtype=np.intp)
+    rows = np.array(robots, dtype=np.intp)
+    steps = np.array(u, dtype=float).reshape(-1, 2)
+    length = np.sqrt(steps[:, 0] * steps[:, 0] + steps[:, 1] * steps[:, 1])
+    box = (reach_m(length) + np.array(rl)[rows] + r_max + REACH_SLACK_M)[:, None]
+    dx = np.abs(q[known, 0][None, :] - q[rows, 0][:, None])
+    dy = np.abs(q[known, 1][None, :] - q[rows, 1][:, None])
+    keep = ~((dx >= box) | (dy >= box)) & (known[None, :] != rows[:, None])
+    out = [[] for _ in robots]
+    hit_rows, hit_cols = np.nonzero(keep)
+    for r, j in zip(hit_rows.tolist(), known[hit_cols].tolist(), strict=True):
+        out[r].append(j)
+    return out
 
 
 def saturate(u: np.ndarray, max_len_m: float) -> np.ndarray:

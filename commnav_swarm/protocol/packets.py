@@ -76,10 +76,13 @@ def _check_table() -> None:
 _check_table()
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Packet:
     """``msg`` sent by node ``src`` to node ``dst`` (``all`` for a robot beacon); its kind follows from the message
-    type (the table above)."""
+    type (the table above).
+
+    A value: nothing writes to a Packet once made. Not frozen because a frozen dataclass costs three to four times
+    as much to build, and the proxy builds one per packet and link every phase (N² beacons a step, decentralized)."""
 
     src: str
     dst: str

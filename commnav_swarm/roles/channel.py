@@ -23,7 +23,7 @@ from commnav_swarm.model.channel import ChannelModel
 from commnav_swarm.protocol.keys import BASE, BROADCAST, CHANNEL, node_robot, robot_node
 from commnav_swarm.protocol.messages import Addressed, Inbox, LinkBatch, LinkDecision, Measurement, Outbox, Tick
 from commnav_swarm.protocol.names import ROUTE_DOWN, ROUTE_NOW, ROUTE_UP
-from commnav_swarm.protocol.packets import Packet, node_code
+from commnav_swarm.protocol.packets import BY_TYPE, Packet, node_code
 
 
 @dataclass(frozen=True)
@@ -45,9 +45,13 @@ def unpack(outboxes: list[Outbox]) -> list[Packet]:
 def expand(packets: list[Packet], tick: Tick) -> list[Packet]:
     """Packets with broadcasts fanned out to every other live robot (in robot order)."""
     out: list[Packet] = []
+    nodes: list[str] | None = None  # the live robots' node names, made once
     for p in packets:
         if p.dst == BROADCAST:
-            out.extend(Packet(p.src, robot_node(j), p.msg) for j in tick.robots if robot_node(j) != p.src)
+            if nodes is None:
+                nodes = [robot_node(j) for j in tick.robots]
+            src, msg = p.src, p.msg
+            out.extend([Packet(src, node, msg) for node in nodes if node != src])
         else:
             out.append(p)
     return out
@@ -55,12 +59,28 @@ def expand(packets: list[Packet], tick: Tick) -> list[Packet]:
 
 def routable(p: Packet, tick: Tick) -> bool:
     """Both ends are the base or a live robot, and they differ."""
-    live = set(tick.robots)
+    return _Endpoints(tick).routable(p)
 
-    def ok(node: str) -> bool:
-        return node == BASE or node_robot(node) in live
 
-    return p.src != p.dst and ok(p.src) and ok(p.dst) and (p.src == BASE) + (p.dst == BASE) <= 1
+class _Endpoints:
+    """Which node names are the base or a live robot of a tick, each name looked up once per routing phase
+    (:func:`routable` for every packet of the phase without rebuilding the live set per packet)."""
+
+    __slots__ = ("known", "live")
+
+    def __init__(self, tick: Tick) -> None:
+        self.live = set(tick.robots)
+        self.known: dict[str, bool] = {BASE: True}
+
+    def ok(self, node: str) -> bool:
+        found = self.known.get(node)
+        if found is None:
+            found = self.known[node] = node_robot(node) in self.live
+        return found
+
+    def routable(self, p: Packet) -> bool:
+        src, dst = p.src, p.dst
+        return src != dst and self.ok(src) and self.ok(dst) and (src == BASE) + (dst == BASE) <= 1
 
 
 def route(packets: list[Packet], tick: Tick, channel: ChannelModel) -> list[tuple[Packet, LinkDecision]]:
@@ -69,30 +89,74 @@ def route(packets: list[Packet], tick: Tick, channel: ChannelModel) -> list[tupl
     k = tick.step
     params = channel.params
     out: list[tuple[Packet, LinkDecision] | None] = [None] * len(packets)
+    base_idx: list[int] = []
+    robot_idx: list[int] = []
+    for i, p in enumerate(packets):
+        (base_idx if p.src == BASE or p.dst == BASE else robot_idx).append(i)
 
-    base_idx = [i for i, p in enumerate(packets) if BASE in (p.src, p.dst)]
     if base_idx:
         robots = [_robot_end(packets[i]) for i in base_idx]
         mean, snr = channel.base_snr_db(robots, np.array([positions[j] for j in robots]), k)
-        for n, i in enumerate(base_idx):
-            out[i] = (packets[i], _decision(packets[i], k, mean[n], snr[n], params.base_threshold_db, channel))
+        _decide(out, packets, base_idx, k, mean, snr, params.base_threshold_db, channel)
 
-    robot_idx = [i for i, p in enumerate(packets) if BASE not in (p.src, p.dst)]
     if robot_idx:
         pairs = [(int(packets[i].src), int(packets[i].dst)) for i in robot_idx]
         a = np.array([positions[i] for i, _ in pairs])
         b = np.array([positions[j] for _, j in pairs])
         mean, snr = channel.robot_snr_db(pairs, a, b, k)
-        for n, i in enumerate(robot_idx):
-            out[i] = (packets[i], _decision(packets[i], k, mean[n], snr[n], params.robot_threshold_db, channel))
+        _decide(out, packets, robot_idx, k, mean, snr, params.robot_threshold_db, channel)
     return [d for d in out if d is not None]
+
+
+def _decide(
+    out: list,
+    packets: list[Packet],
+    rows: list[int],
+    k: int,
+    mean_db: np.ndarray,
+    snr_db: np.ndarray,
+    threshold_db: float,
+    channel: ChannelModel,
+) -> None:
+    """The decisions on ``packets[rows]`` (SNRs in row order) into ``out[rows]``: one receiver call for the batch
+    (its methods take arrays, :class:`~commnav_swarm.model.channel.ReceiverModel`) and one LinkDecision per packet."""
+    receiver = channel.receiver
+    floor_db = receiver.floor_db(threshold_db)
+    kept = np.broadcast_to(receiver.delivered(snr_db, threshold_db), (len(rows),)).tolist()
+    means = np.asarray(mean_db, dtype=float).tolist()
+    snrs = np.asarray(snr_db, dtype=float).tolist()
+    for i, m, s, d in zip(rows, means, snrs, kept, strict=True):
+        p = packets[i]
+        decision = LinkDecision(
+            step=k,
+            sender=CHANNEL,
+            src=p.src,
+            dst=p.dst,
+            kind=BY_TYPE[type(p.msg)].kind,
+            mean_snr_db=m,
+            snr_db=s,
+            threshold_db=floor_db,
+            delivered=bool(d),
+        )
+        out[i] = (p, decision)
 
 
 def process(packets: list[Packet], tick: Tick, channel: ChannelModel) -> tuple[list[tuple[Packet, LinkDecision]], int]:
     """Fan out broadcasts, drop unroutable packets, decide the rest; also how many were unroutable (an unknown or
     dead endpoint)."""
     expanded = expand(packets, tick)
-    ok = [p for p in expanded if routable(p, tick)]
+    ends = _Endpoints(tick)
+    known, ok_node = ends.known, ends.ok
+    for name in {robot_node(j) for j in tick.robots}:  # the usual ends, looked up before the loop
+        ok_node(name)
+    ok = [
+        p
+        for p in expanded
+        if p.src != p.dst
+        and (known.get(p.src) or ok_node(p.src))
+        and (known.get(p.dst) or ok_node(p.dst))
+        and (p.src == BASE) + (p.dst == BASE) <= 1
+    ]
     return route(ok, tick, channel), len(expanded) - len(ok)
 
 
@@ -160,19 +224,3 @@ def _robot_end(p: Packet) -> int:
     robot = node_robot(node)
     assert robot is not None
     return robot
-
-
-def _decision(
-    p: Packet, k: int, mean_db: float, snr_db: float, threshold_db: float, channel: ChannelModel
-) -> LinkDecision:
-    return LinkDecision(
-        step=k,
-        sender=CHANNEL,
-        src=p.src,
-        dst=p.dst,
-        kind=p.kind,
-        mean_snr_db=float(mean_db),
-        snr_db=float(snr_db),
-        threshold_db=channel.receiver.floor_db(threshold_db),
-        delivered=bool(channel.receiver.delivered(snr_db, threshold_db)),
-    )
