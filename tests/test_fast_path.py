@@ -14,6 +14,7 @@ import pytest
 
 from commnav_swarm import environment
 from commnav_swarm.analysis.sweep import SweepSpec, point_overrides, points, run_sweep
+from commnav_swarm.model import motion
 from commnav_swarm.model import navigation as nav
 from commnav_swarm.model.motion import robots_within_reach, shielded_step
 from commnav_swarm.runs import prepare
@@ -208,7 +209,7 @@ def test_the_proximity_check_near_bodies_only_answers_as_against_every_body(
         statics = list(world.obstacle_discs)
         centre = (float(world.disc_center_m[0]), float(world.disc_center_m[1]))
         everyone = all(
-            shielded_step(
+            _shield_looking_at_every_body(
                 tuple(q[i]),
                 float(radii[i]),
                 tuple(u[i]),
@@ -226,10 +227,40 @@ def test_the_proximity_check_near_bodies_only_answers_as_against_every_body(
     assert answers == {True, False}  # the trials exercise both answers
 
 
+def _shield_looking_at_every_body(position_m, radius_m, step_m, others, statics, disc_center_m, disc_radius_m):
+    """The safety shield as the model states it (motion's module docstring), every body looked at in full: what the
+    shield's shortcuts must reproduce bit for bit."""
+    ux, uy = step_m
+    length = math.hypot(ux, uy)
+    if length == 0.0:
+        return (0.0, 0.0)
+    qx, qy = position_m
+    dx, dy = ux / length, uy / length
+    limit = length
+    for bodies, share in ((others, motion.ROBOT_GAP_SHARE), (statics, motion.STATIC_GAP_SHARE)):
+        for ox, oy, r in bodies:
+            cx, cy = ox - qx, oy - qy
+            dist = math.hypot(cx, cy)
+            approach = (dx * cx + dy * cy) / dist
+            if approach > 0.0:
+                room = max(0.0, dist - radius_m - r - motion.SAFETY_MARGIN_M)
+                limit = min(limit, share * room / approach)
+    px, py = qx - disc_center_m[0], qy - disc_center_m[1]
+    rho = disc_radius_m - radius_m - motion.SAFETY_MARGIN_M
+    along = px * dx + py * dy
+    spare = along * along + rho * rho - (px * px + py * py)
+    to_edge = -along + math.sqrt(spare) if spare > 0.0 else 0.0
+    limit = max(0.0, min(limit, motion.STATIC_GAP_SHARE * to_edge))
+    if limit >= length:
+        return (ux, uy)
+    return (dx * limit, dy * limit)
+
+
 @pytest.mark.parametrize("n", [2, 8, 32, 64])
 def test_the_shield_against_the_robots_within_reach_is_the_shield_against_all(n: int) -> None:
-    """A robot's shield takes the others from its tick through a cheap reach test: the step it takes is bit for bit
-    the step against every other robot, in crowds where the shield binds and in sparse swarms where it does not."""
+    """A robot's shield skips far bodies, and may take the others from its tick through a cheap reach test: the step
+    it takes is bit for bit the step the shield looking at every body in full takes, in crowds where it binds and
+    in sparse swarms where it does not."""
     rng = np.random.default_rng(1000 + n)
     shortened = 0
     for trial in range(30):
@@ -245,8 +276,9 @@ def test_the_shield_against_the_robots_within_reach_is_the_shield_against_all(n:
             near = robots_within_reach(positions[i], radius[i], step, i, ids, positions, radius)
             args = (positions[i], radius[i], step)
             rest = (list(world.obstacle_discs), centre, world.disc_radius_m)
-            taken = shielded_step(*args, every, *rest)
-            assert np.float64(shielded_step(*args, near, *rest)).tobytes() == np.float64(taken).tobytes()
+            taken = _shield_looking_at_every_body(*args, every, *rest)
+            for bodies in (every, near):
+                assert np.float64(shielded_step(*args, bodies, *rest)).tobytes() == np.float64(taken).tobytes()
             assert len(near) <= len(every)
             shortened += taken != step
     assert shortened > 0

@@ -85,7 +85,8 @@ def shielded_step(
     """The step actually taken: ``step_m`` shortened so that no contact can occur (module docstring).
 
     others: (x, y, radius) of the other robots; statics: (x, y, radius) of the obstacles. Plain floats: a robot
-    sees a handful of bodies, where NumPy's per-call cost would dominate.
+    sees a handful of bodies, where NumPy's per-call cost would dominate. A body whose |Δx| or |Δy| alone is beyond
+    :func:`reach_m` plus both radii is skipped before any square root (it could not shorten the step).
     """
     ux, uy = step_m
     length = math.hypot(ux, uy)
@@ -94,9 +95,13 @@ def shielded_step(
     qx, qy = position_m
     dx, dy = ux / length, uy / length
     limit = length
+    box = reach_m(length) + radius_m + REACH_SLACK_M  # plus a body's radius: beyond, it cannot bind (reach_m)
     for bodies, share in ((others, ROBOT_GAP_SHARE), (statics, STATIC_GAP_SHARE)):
         for ox, oy, r in bodies:
             cx, cy = ox - qx, oy - qy
+            far = box + r
+            if cx >= far or cx <= -far or cy >= far or cy <= -far:
+                continue  # |Δx| or |Δy| alone puts it beyond reach: skip the square root and the division
             dist = math.hypot(cx, cy)
             approach = (dx * cx + dy * cy) / dist  # û·n
             if approach > 0.0:
