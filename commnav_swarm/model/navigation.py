@@ -462,8 +462,9 @@ def safe_step(
     tx, ty = np.asarray(target_m, dtype=float).ravel().tolist()
     floats = _on_floats(len(sl), len(pl), world)
     rows = robots.tolist()
+    candidates = _candidates(ql, rl, u, rows, known)  # for the longest steps: a superset for every halving
     for halvings in range(MAX_HALVINGS + 1):
-        if _proximity_ok(ql, rl, u, rows, known, world):
+        if _proximity_ok(ql, rl, u, rows, known, world, candidates):
             try:
                 if floats:  # the same terms as below (FLOAT_PATH_MAX_SELVES), without building arrays
                     moved = list(ql)
@@ -516,29 +517,40 @@ def _proximity_ok(
     robots: list[int],
     known_l: list[int],
     world: NavWorld,
+    candidates: list[list[int]] | None = None,
 ) -> bool:
     """:func:`proximity_ok` on plain floats and index lists (rows of ``u`` are (ux, uy)).
 
     Each robot looks only at the known bodies that pass a bounding-box test (:func:`_candidates`): a body it
     leaves out is beyond the reach of the step (:func:`~commnav_swarm.model.motion.reach_m`), so it neither makes
     the robot "near" nor shortens its step, and the answer is the one a check against every known body gives —
-    at a cost that grows with the bodies near each robot instead of with all of them."""
-    statics = list(world.obstacle_discs)
+    at a cost that grows with the bodies near each robot instead of with all of them. ``candidates``: those of
+    steps at least as long in the same directions (a superset, so still exact: what :func:`safe_step` passes as it
+    halves its steps); None: computed here."""
+    statics = world.obstacle_discs
     cx0, cy0 = world._disc_center
     r_c = world.disc_radius_m
-    candidates = _candidates(ql, rl, u, robots, known_l)
-    for row, ((ux, uy), i) in enumerate(zip(u, robots, strict=True)):
+    if candidates is None:
+        candidates = _candidates(ql, rl, u, robots, known_l)
+    for (ux, uy), i, near_j in zip(u, robots, candidates, strict=True):
         length = math.sqrt(ux * ux + uy * uy)
         if length == 0.0:
             continue
         reach = reach_m(length)
         qx, qy = ql[i]
         ri = rl[i]
-        others = [(ql[j][0], ql[j][1], rl[j]) for j in candidates[row]]
         # "not gap > reach" (not "gap <= reach"): an unknown (NaN) gap takes the exact check.
         near = not r_c - ri - math.hypot(qx - cx0, qy - cy0) > reach
         if not near:
-            for ox, oy, ro in others + statics:
+            for ox, oy, ro in statics:
+                if not math.hypot(ox - qx, oy - qy) - ro - ri > reach:
+                    near = True
+                    break
+        if not near and not near_j:
+            continue  # nothing within reach: the shield leaves this step as it is
+        others = [(ql[j][0], ql[j][1], rl[j]) for j in near_j]
+        if not near:
+            for ox, oy, ro in others:
                 if not math.hypot(ox - qx, oy - qy) - ro - ri > reach:
                     near = True
                     break
