@@ -70,7 +70,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -236,17 +236,37 @@ def gain_db(h: np.ndarray) -> np.ndarray:
     return 10.0 * np.log10(np.maximum(h.real * h.real + h.imag * h.imag, 1e-300))
 
 
+@lru_cache(maxsize=16)
+def _obstacle_arrays(
+    centers_m: tuple[tuple[float, float], ...], radii_m: tuple[float, ...], attenuation_db: tuple[float, ...]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The obstacles as read-only arrays — centres (1, M, 2), squared radii (1, M), attenuations (M,) — built once
+    per geometry instead of from the parameters' tuples on every link batch."""
+    arrays = (
+        np.asarray(centers_m, dtype=float).reshape(1, -1, 2),
+        np.square(radii_m)[None, :],
+        np.asarray(attenuation_db, dtype=float),
+    )
+    for a in arrays:
+        a.flags.writeable = False
+    return arrays
+
+
+def _obstacles(p: ChannelParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return _obstacle_arrays(p.obstacle_centers_m, p.obstacle_radii_m, p.obstacle_attenuation_db)
+
+
 def los_blocked(a_m: np.ndarray, b_m: np.ndarray, p: ChannelParams) -> np.ndarray:
     """Whether the segment a→b crosses each obstacle's disc; a, b of shape (P, 2), result (P, obstacles)."""
     a_m = np.atleast_2d(np.asarray(a_m, dtype=float))
     b_m = np.atleast_2d(np.asarray(b_m, dtype=float))
-    c = np.asarray(p.obstacle_centers_m, dtype=float).reshape(1, -1, 2)  # (1, M, 2)
+    c, radii2, _ = _obstacles(p)  # (1, M, 2), (1, M)
     a = a_m[:, None, :]
     ab = (b_m - a_m)[:, None, :]
     len2 = np.maximum((ab * ab).sum(axis=-1), 1e-18)
     t = np.minimum(np.maximum(((c - a) * ab).sum(axis=-1) / len2, 0.0), 1.0)
     off = a + t[..., None] * ab - c
-    return (off * off).sum(axis=-1) < np.square(p.obstacle_radii_m)[None, :]
+    return (off * off).sum(axis=-1) < radii2
 
 
 def link_k_factor(k_factor: float, a_m: np.ndarray, b_m: np.ndarray, p: ChannelParams) -> float | np.ndarray:
@@ -270,7 +290,7 @@ def los_attenuation_db(a_m: np.ndarray, b_m: np.ndarray, p: ChannelParams) -> np
         return np.zeros(len(a_m))
     blocked = los_blocked(a_m, b_m, p)
     # A plain row sum, not a BLAS product: its rounding must not depend on how many links share a batch.
-    return (blocked * np.asarray(p.obstacle_attenuation_db, dtype=float)).sum(axis=1)
+    return (blocked * _obstacles(p)[2]).sum(axis=1)
 
 
 class ChannelModel:

@@ -17,7 +17,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from commnav_swarm.model.keyed_random import Purpose, normals
-from commnav_swarm.model.linalg2 import cholesky2
 
 
 @dataclass(frozen=True, slots=True)
@@ -41,8 +40,15 @@ def noise_covariance(robot_m: np.ndarray, target_m: np.ndarray, p: SensingParams
     The range variance ξ lies along the line of sight and λξ across it. Eq. 5 writes T(φ)ᵀ R̃ T(φ) with φ "the
     angle between q_j − x and the x-axis", measured from the vector to the axis (−bearing); with the bearing
     θ that is T(θ) R̃ T(θ)ᵀ, which is what is computed here. At r = 0 the bearing is undefined and θ = 0 is
-    used (the covariance is then diag(ξ, λξ), still positive definite).
+    used (the covariance is then diag(ξ, λξ), still positive definite). Either argument may be any pair of
+    numbers (an array, a tuple).
     """
+    a, off, d = _covariance_entries(robot_m, target_m, p)
+    return np.array([[a, off], [off, d]])
+
+
+def _covariance_entries(robot_m, target_m, p: SensingParams) -> tuple[float, float, float]:
+    """R_j's entries (xx, xy, yy) on plain floats: :func:`noise_covariance` without the array."""
     dx = float(robot_m[0] - target_m[0])
     dy = float(robot_m[1] - target_m[1])
     r = math.hypot(dx, dy)
@@ -50,13 +56,19 @@ def noise_covariance(robot_m: np.ndarray, target_m: np.ndarray, p: SensingParams
     c, s = (dx / r, dy / r) if r > 0.0 else (1.0, 0.0)
     lxi = p.lambda_ * xi
     off = c * s * (xi - lxi)
-    return np.array([[c * c * xi + s * s * lxi, off], [off, s * s * xi + c * c * lxi]])
+    return c * c * xi + s * s * lxi, off, s * s * xi + c * c * lxi
 
 
 def measure(
     robot_m: np.ndarray, target_m: np.ndarray, p: SensingParams, seed: int, robot: int, step: int
 ) -> tuple[float, float]:
-    """Draw z_j = x + v_j (Eq. 4), v_j ~ N(0, R_j) built from the *true* target position, keyed by robot and step."""
-    (l00, _), (l10, l11) = cholesky2(noise_covariance(robot_m, target_m, p)).tolist()
+    """Draw z_j = x + v_j (Eq. 4), v_j ~ N(0, R_j) built from the *true* target position, keyed by robot and step.
+
+    R_j's Cholesky factor on plain floats: the operations of :func:`~commnav_swarm.model.linalg2.cholesky2` on the
+    entries :func:`noise_covariance` holds, without building either array."""
+    a, b, d = _covariance_entries(robot_m, target_m, p)
+    l00 = math.sqrt(a)
+    l10 = b / l00
+    l11 = math.sqrt(d - l10 * l10)
     n0, n1 = normals(seed, Purpose.SENSING_NOISE, robot, 0, step, 2)
     return (float(target_m[0]) + l00 * n0, float(target_m[1]) + l10 * n0 + l11 * n1)

@@ -110,7 +110,7 @@ def step(
         (
             np.asarray(arrived[j].z_m),
             comm_noise.measurement_covariance_m2(
-                noise_covariance(np.asarray(arrived[j].position_m), x_pred, sensing.params),
+                noise_covariance(arrived[j].position_m, x_pred, sensing.params),
                 link_noise_m2(packets[j], channel),
             ),
         )

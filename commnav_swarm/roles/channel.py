@@ -122,7 +122,8 @@ def _decide(
     (its methods take arrays, :class:`~commnav_swarm.model.channel.ReceiverModel`) and one LinkDecision per packet."""
     receiver = channel.receiver
     floor_db = receiver.floor_db(threshold_db)
-    kept = np.broadcast_to(receiver.delivered(snr_db, threshold_db), (len(rows),)).tolist()
+    kept = receiver.delivered(snr_db, threshold_db)
+    kept = kept.tolist() if isinstance(kept, np.ndarray) and kept.shape == (len(rows),) else [bool(kept)] * len(rows)
     means = np.asarray(mean_db, dtype=float).tolist()
     snrs = np.asarray(snr_db, dtype=float).tolist()
     for i, m, s, d in zip(rows, means, snrs, kept, strict=True):
