@@ -46,6 +46,8 @@ CALLS: tuple[tuple[str, str, str], ...] = (
     ("world.tick", "world", "tick"),
     ("world.advance", "world", "advance"),
 )
+EXTRA_CALLS = ("robot.shield",)
+"""Timed besides CALLS: a robot's shield against the tick's other robots (what its act does after planning)."""
 """(label, module of commnav_swarm.roles, function): the calls timed."""
 
 REPO = Path(__file__).resolve().parent.parent
@@ -89,7 +91,46 @@ def capture(preset: str, robots: int, steps: int) -> tuple[dict[str, list[tuple]
         name: [(getattr(m, f), a, k) for a, k in kept[name]]
         for (name, _, _), (m, f, _) in zip(CALLS, originals, strict=True)
     }
+    calls["channel.route_up"] = [(_cold(fn), a, k) for fn, a, k in calls["channel.route_up"]]
+    calls["robot.shield"] = _shield_calls(kept["robot.act"], env)
     return calls, history.digest()
+
+
+def _cold(route_up: Callable) -> Callable:
+    """route_up as a step runs it: the first base-link query of its step (the channel memoises the last query for
+    the down phase, so a repeated call would time the memo)."""
+
+    def call(outboxes, tick, channel, *rest):
+        channel._memo = None
+        return route_up(outboxes, tick, channel, *rest)
+
+    return call
+
+
+SHIELD_STEP_M = (0.3, 0.2)
+"""The step the shield row shields (a typical length: the shield's reach grows with it)."""
+
+
+def _shield_calls(acts: list[tuple], env) -> list[tuple[Callable, tuple, dict]]:
+    """A robot's safety shield as its act runs it, against the tick's other robots: the bodies it is given (all of
+    them, or those within reach where the model offers ``motion.robots_within_reach``) and the shield itself."""
+    from commnav_swarm.model import motion
+
+    within = getattr(motion, "robots_within_reach", None)
+    geometry = env.geometry
+    radii = geometry.robot_radii
+    shield = env.control.shield.world
+    disc = ((float(shield.disc_center_m[0]), float(shield.disc_center_m[1])), shield.disc_radius_m)
+    statics = geometry.obstacle_discs
+
+    def call(s, tick, step=SHIELD_STEP_M):
+        if within is None:
+            others = [(x, y, radii[j]) for j, (x, y) in zip(tick.robots, tick.positions_m, strict=True) if j != s.robot]
+        else:
+            others = within(s.position_m, radii[s.robot], step, s.robot, tick.robots, tick.positions_m, radii)
+        return motion.shielded_step(s.position_m, radii[s.robot], step, others, statics, *disc)
+
+    return [(call, (args[0], args[1]), {}) for args, _ in acts]
 
 
 def time_calls(calls: list[tuple[Callable, tuple, dict]], budget_s: float = 0.25, repeats: int = 5) -> float:
@@ -111,26 +152,33 @@ def time_calls(calls: list[tuple[Callable, tuple, dict]], budget_s: float = 0.25
     return best * 1e6
 
 
-def measure(steps: int) -> dict:
-    """Every case: µs per call of each timed function, and the warm-up run's digest."""
+def measure(steps: int, only: str | None = None) -> dict:
+    """Every case (whose label contains ``only``): µs per call of each timed function, and the warm-up run's
+    digest."""
     import commnav_swarm
 
     out: dict = {"package": str(Path(commnav_swarm.__file__).parent), "cases": {}}
     for label, preset, robots in CASES:
+        if only is not None and only not in label:
+            continue
         calls, digest = capture(preset, robots, steps)
         out["cases"][label] = {
             "digest": digest,
-            "us": {name: time_calls(calls[name]) for name, _, _ in CALLS},
+            "us": {name: time_calls(calls[name]) for name in [*(c for c, _, _ in CALLS), *EXTRA_CALLS]},
         }
     return out
 
 
-def _child(package_root: Path | None, steps: int) -> dict:
+def _child(package_root: Path | None, steps: int, only: str | None) -> dict:
     env = dict(os.environ)
     if package_root is not None:
         env["PYTHONPATH"] = f"{package_root}{os.pathsep}{env.get('PYTHONPATH', '')}"
     done = subprocess.run(
-        [sys.executable, __file__, "--json", "--steps", str(steps)], env=env, capture_output=True, text=True, check=True
+        [sys.executable, __file__, "--json", "--steps", str(steps), *(["--cases", only] if only else [])],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
     )
     return json.loads(done.stdout)
 
@@ -163,12 +211,13 @@ def main() -> None:
     ap.add_argument("--against", metavar="REV", help="also measure the package at this git revision")
     ap.add_argument("--rounds", type=int, default=2, help="with --against: runs of each tree, alternating")
     ap.add_argument("--json", action="store_true", help="print the figures of this tree as JSON")
+    ap.add_argument("--cases", help="only the cases whose label contains this text (e.g. 'N=4')")
     a = ap.parse_args()
     if a.json:
-        print(json.dumps(measure(a.steps)))
+        print(json.dumps(measure(a.steps, a.cases)))
         return
     if a.against is None:
-        now = measure(a.steps)
+        now = measure(a.steps, a.cases)
         print(f"{'case':14} {'call':20} {'µs/call':>9}")
         for label, case in now["cases"].items():
             for name, us in case["us"].items():
@@ -178,8 +227,8 @@ def main() -> None:
         old_root = _extract(a.against, Path(tmp))
         before_runs, after_runs = [], []
         for _ in range(a.rounds):
-            before_runs.append(_child(old_root, a.steps))
-            after_runs.append(_child(None, a.steps))
+            before_runs.append(_child(old_root, a.steps, a.cases))
+            after_runs.append(_child(None, a.steps, a.cases))
     before, after = _best(before_runs), _best(after_runs)
     print(f"before: {a.against} ({before['package']}); after: this tree ({after['package']})")
     print(f"{'case':14} {'call':20} {'before µs':>10} {'after µs':>9} {'ratio':>6}")

@@ -559,6 +559,9 @@ def _proximity_ok(
     return True
 
 
+CANDIDATES_ALL_UP_TO = 16
+"""Up to this many (robot, known body) pairs :func:`_candidates` keeps every known body (N = 4): the exact check
+then looks at a handful of bodies, which costs less than testing them first."""
 CANDIDATES_ON_ARRAYS = 256
 """From this many (robot, known body) pairs :func:`_candidates` runs its test on arrays (one NumPy pass instead of
 a Python comparison per pair: ~10× faster at N = 64); below, on plain floats. Both keep the same bodies."""
@@ -572,6 +575,8 @@ def _candidates(
     those within reach (:func:`~commnav_swarm.model.motion.robots_within_reach`)."""
     if not known_l:
         return [[] for _ in robots]
+    if len(robots) * len(known_l) <= CANDIDATES_ALL_UP_TO:  # a handful of bodies: the box test would cost more
+        return [[j for j in known_l if j != i] for i in robots]
     r_max = max(rl[j] for j in known_l)
     if len(robots) * len(known_l) < CANDIDATES_ON_ARRAYS:
         out = []

@@ -148,8 +148,6 @@ def process(packets: list[Packet], tick: Tick, channel: ChannelModel) -> tuple[l
     expanded = expand(packets, tick)
     ends = _Endpoints(tick)
     known, ok_node = ends.known, ends.ok
-    for name in {robot_node(j) for j in tick.robots}:  # the usual ends, looked up before the loop
-        ok_node(name)
     ok = [
         p
         for p in expanded
