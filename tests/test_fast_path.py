@@ -282,3 +282,24 @@ def test_the_shield_against_the_robots_within_reach_is_the_shield_against_all(n:
             assert len(near) <= len(every)
             shortened += taken != step
     assert shortened > 0
+
+
+def test_a_measurement_draws_through_the_cholesky_factor_of_its_covariance_bit_for_bit() -> None:
+    """z_j = x + L n with L L^T = R_j (Eq. 4-8): the sensor's float-only draw gives the bits the array form gives
+    (R_j as an array, its 2x2 Cholesky factor, the keyed normals), also at the target itself (r = 0)."""
+    from commnav_swarm.model.keyed_random import Purpose, normals
+    from commnav_swarm.model.linalg2 import cholesky2
+    from commnav_swarm.model.sensing import SensingParams, measure, noise_covariance
+
+    p = SensingParams(alpha=0.01, epsilon_m2=0.01, lambda_=0.5, sweet_spot_radius_m=10.0)
+    rng = np.random.default_rng(7)
+    targets = rng.uniform(-30, 30, (50, 2))
+    robots = rng.uniform(-30, 30, (50, 2))
+    robots[0] = targets[0]  # r = 0: the bearing is undefined
+    for k, (q, x) in enumerate(zip(robots, targets, strict=True)):
+        (l00, _), (l10, l11) = cholesky2(noise_covariance(q, x, p)).tolist()
+        n0, n1 = normals(3, Purpose.SENSING_NOISE, k % 4, 0, k, 2)
+        expected = (float(x[0]) + l00 * n0, float(x[1]) + l10 * n0 + l11 * n1)
+        z = measure(q, x, p, 3, k % 4, k)
+        assert np.float64(z).tobytes() == np.float64(expected).tobytes()
+        assert z != tuple(x)  # the noise is there
