@@ -4,6 +4,7 @@ returns what a fresh computation does, and a run inside a sweep has the digest o
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -13,7 +14,9 @@ import pytest
 
 from commnav_swarm import environment
 from commnav_swarm.analysis.sweep import SweepSpec, point_overrides, points, run_sweep
+from commnav_swarm.model import motion
 from commnav_swarm.model import navigation as nav
+from commnav_swarm.model.motion import robots_within_reach, shielded_step
 from commnav_swarm.runs import prepare
 from commnav_swarm.scenario import ScenarioError
 from tests.test_navigation import PARAMS, random_world
@@ -163,3 +166,140 @@ def test_a_run_inside_a_sweep_has_the_digest_of_the_same_run_alone(tmp_path) -> 
         searched += sum(alone["random_search_steps"])
         dropped += alone["packets"]["sent"] - alone["packets"]["delivered"]
     assert searched > 0 and dropped > 0  # the grid holds runs where packets drop and robots search
+
+
+def _crowd(rng: np.random.Generator, n: int, pitch_m: float, obstacles: int) -> tuple:
+    """n robots (radius 0.3–0.9 m) jittered about a square lattice of ``pitch_m`` (no two in contact when the pitch
+    is at least 2 m), ``obstacles`` obstacles beyond it, and the safe disc around them all."""
+    side = math.ceil(math.sqrt(n))
+    cells = np.array([(i % side, i // side) for i in range(n)], dtype=float)
+    radii = rng.uniform(0.3, 0.9, n)
+    slack = np.maximum(pitch_m / 2 - radii - 0.05, 0.0)[:, None]
+    q = (cells - (side - 1) / 2) * pitch_m + rng.uniform(-1.0, 1.0, (n, 2)) * slack
+    span = side * pitch_m / 2 + 2.0
+    angles = rng.uniform(0, 2 * math.pi, obstacles)
+    centres = np.stack([np.cos(angles), np.sin(angles)], axis=1) * (span + 2.0)
+    world = nav.NavWorld(centres.reshape(-1, 2), np.full(obstacles, 1.0), np.zeros(2), span + 6.0)
+    return q, radii, world
+
+
+def _steps(rng: np.random.Generator, n: int, scale_m: float = 1.5) -> np.ndarray:
+    """Random steps of up to ~2 × ``scale_m`` (a sixth of them zero): at the default, long enough that the shield
+    often binds in a crowd."""
+    u = rng.normal(size=(n, 2)) * rng.uniform(0.0, scale_m, (n, 1))
+    u[rng.uniform(size=n) < 1 / 6] = 0.0
+    return u
+
+
+@pytest.mark.parametrize("on_arrays", [False, True])
+@pytest.mark.parametrize("n", [2, 5, 16, 40])
+def test_the_proximity_check_near_bodies_only_answers_as_against_every_body(
+    monkeypatch: pytest.MonkeyPatch, on_arrays: bool, n: int
+) -> None:
+    """The planner's proximity check looks only at the bodies within reach of each step, yet answers exactly what
+    the shield against every known body answers: each robot's step passes unchanged, or the check fails."""
+    monkeypatch.setattr(nav, "CANDIDATES_ON_ARRAYS", 0 if on_arrays else 10**9)
+    rng = np.random.default_rng(n)
+    answers = set()
+    for trial in range(40):
+        q, radii, world = _crowd(rng, n, 2.0 + trial % 3, trial % 4)
+        u = _steps(rng, n, (1.5, 0.2, 0.02)[trial % 3])
+        robots = rng.permutation(n)[: max(1, n // 2)]
+        known = np.sort(rng.permutation(n)[: max(1, (3 * n) // 4)])
+        statics = list(world.obstacle_discs)
+        centre = (float(world.disc_center_m[0]), float(world.disc_center_m[1]))
+        everyone = all(
+            _shield_looking_at_every_body(
+                tuple(q[i]),
+                float(radii[i]),
+                tuple(u[i]),
+                [(q[j][0], q[j][1], float(radii[j])) for j in known.tolist() if j != i],
+                statics,
+                centre,
+                world.disc_radius_m,
+            )
+            == tuple(u[i])
+            for i in robots.tolist()
+        )
+        ok = nav.proximity_ok(q, radii, u[robots], robots, known, world)
+        assert ok == everyone
+        answers.add(ok)
+    assert answers == {True, False}  # the trials exercise both answers
+
+
+def _shield_looking_at_every_body(position_m, radius_m, step_m, others, statics, disc_center_m, disc_radius_m):
+    """The safety shield as the model states it (motion's module docstring), every body looked at in full: what the
+    shield's shortcuts must reproduce bit for bit."""
+    ux, uy = step_m
+    length = math.hypot(ux, uy)
+    if length == 0.0:
+        return (0.0, 0.0)
+    qx, qy = position_m
+    dx, dy = ux / length, uy / length
+    limit = length
+    for bodies, share in ((others, motion.ROBOT_GAP_SHARE), (statics, motion.STATIC_GAP_SHARE)):
+        for ox, oy, r in bodies:
+            cx, cy = ox - qx, oy - qy
+            dist = math.hypot(cx, cy)
+            approach = (dx * cx + dy * cy) / dist
+            if approach > 0.0:
+                room = max(0.0, dist - radius_m - r - motion.SAFETY_MARGIN_M)
+                limit = min(limit, share * room / approach)
+    px, py = qx - disc_center_m[0], qy - disc_center_m[1]
+    rho = disc_radius_m - radius_m - motion.SAFETY_MARGIN_M
+    along = px * dx + py * dy
+    spare = along * along + rho * rho - (px * px + py * py)
+    to_edge = -along + math.sqrt(spare) if spare > 0.0 else 0.0
+    limit = max(0.0, min(limit, motion.STATIC_GAP_SHARE * to_edge))
+    if limit >= length:
+        return (ux, uy)
+    return (dx * limit, dy * limit)
+
+
+@pytest.mark.parametrize("n", [2, 8, 32, 64])
+def test_the_shield_against_the_robots_within_reach_is_the_shield_against_all(n: int) -> None:
+    """A robot's shield skips far bodies, and may take the others from its tick through a cheap reach test: the step
+    it takes is bit for bit the step the shield looking at every body in full takes, in crowds where it binds and
+    in sparse swarms where it does not."""
+    rng = np.random.default_rng(1000 + n)
+    shortened = 0
+    for trial in range(30):
+        q, radii, world = _crowd(rng, n, 2.0 + 2.0 * (trial % 5), trial % 3)
+        u = _steps(rng, n)
+        ids = tuple(range(n))
+        positions = tuple((float(x), float(y)) for x, y in q)
+        radius = tuple(float(r) for r in radii)
+        centre = (float(world.disc_center_m[0]), float(world.disc_center_m[1]))
+        for i in ids:
+            step = (float(u[i, 0]), float(u[i, 1]))
+            every = [(x, y, radius[j]) for j, (x, y) in zip(ids, positions, strict=True) if j != i]
+            near = robots_within_reach(positions[i], radius[i], step, i, ids, positions, radius)
+            args = (positions[i], radius[i], step)
+            rest = (list(world.obstacle_discs), centre, world.disc_radius_m)
+            taken = _shield_looking_at_every_body(*args, every, *rest)
+            for bodies in (every, near):
+                assert np.float64(shielded_step(*args, bodies, *rest)).tobytes() == np.float64(taken).tobytes()
+            assert len(near) <= len(every)
+            shortened += taken != step
+    assert shortened > 0
+
+
+def test_a_measurement_draws_through_the_cholesky_factor_of_its_covariance_bit_for_bit() -> None:
+    """z_j = x + L n with L L^T = R_j (Eq. 4-8): the sensor's float-only draw gives the bits the array form gives
+    (R_j as an array, its 2x2 Cholesky factor, the keyed normals), also at the target itself (r = 0)."""
+    from commnav_swarm.model.keyed_random import Purpose, normals
+    from commnav_swarm.model.linalg2 import cholesky2
+    from commnav_swarm.model.sensing import SensingParams, measure, noise_covariance
+
+    p = SensingParams(alpha=0.01, epsilon_m2=0.01, lambda_=0.5, sweet_spot_radius_m=10.0)
+    rng = np.random.default_rng(7)
+    targets = rng.uniform(-30, 30, (50, 2))
+    robots = rng.uniform(-30, 30, (50, 2))
+    robots[0] = targets[0]  # r = 0: the bearing is undefined
+    for k, (q, x) in enumerate(zip(robots, targets, strict=True)):
+        (l00, _), (l10, l11) = cholesky2(noise_covariance(q, x, p)).tolist()
+        n0, n1 = normals(3, Purpose.SENSING_NOISE, k % 4, 0, k, 2)
+        expected = (float(x[0]) + l00 * n0, float(x[1]) + l10 * n0 + l11 * n1)
+        z = measure(q, x, p, 3, k % 4, k)
+        assert np.float64(z).tobytes() == np.float64(expected).tobytes()
+        assert z != tuple(x)  # the noise is there
