@@ -23,7 +23,7 @@ from commnav_swarm.control import harness
 from commnav_swarm.map_belief import Belief
 from commnav_swarm.model import filter as info_filter
 from commnav_swarm.model.filter import InfoState
-from commnav_swarm.model.motion import random_search_step, shielded_step
+from commnav_swarm.model.motion import random_search_step, robots_within_reach, shielded_step
 from commnav_swarm.model.sensing import measure, noise_covariance
 from commnav_swarm.protocol.keys import BASE, BROADCAST, robot_node
 from commnav_swarm.protocol.messages import Beacon, Control, LocalEstimate, MapEstimate, Measurement, RobotReport, Tick
@@ -116,19 +116,20 @@ def act(
         mean = s.local.mean_m
         estimate = _point(mean)
     radii = geometry.robot_radii
-    others = [(x, y, radii[j]) for j, (x, y) in zip(tick.robots, tick.positions_m, strict=True) if j != s.robot]
+    step_m = (float(u[0]), float(u[1]))
+    others = robots_within_reach(s.position_m, radii[s.robot], step_m, s.robot, tick.robots, tick.positions_m, radii)
     shield = control.shield.world if s.belief is None else control.shield.world_for(s.belief.disc)
     dx, dy = shielded_step(
         s.position_m,
         radii[s.robot],
-        (float(u[0]), float(u[1])),
+        step_m,
         others,
         geometry.obstacle_discs,
         (float(shield.disc_center_m[0]), float(shield.disc_center_m[1])),
         shield.disc_radius_m,
     )
     new_q = (s.position_m[0] + dx, s.position_m[1] + dy)
-    shielded = (dx, dy) != (float(u[0]), float(u[1]))
+    shielded = (dx, dy) != step_m
     report = RobotReport(
         step=k,
         sender=robot_node(s.robot),
