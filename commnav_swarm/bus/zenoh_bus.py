@@ -14,10 +14,12 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
+import os
 import re
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -42,6 +44,15 @@ NODE_RUNTIME = (
 )
 """Zenoh's runtime for a node process (a client with one session): every pool hands over to one application
 worker thread. Set on the nodes only — in the router it serialises every session on one thread."""
+ROUTER_RUNTIME_ENV = "COMMNAV_ROUTER_RUNTIME"
+"""Set (to a ZENOH_RUNTIME value, or empty for Zenoh's default) to override :data:`ROUTER_RUNTIME`."""
+ROUTER_RUNTIME = (
+    "(rx: (handover: app), acc: (handover: app), tx: (handover: app), net: (handover: app), app: (worker_threads: 2))"
+)
+"""Zenoh's runtime for a router opened by this package (``commnav up``, ``commnav router``): every pool hands over
+to two application worker threads — one per core of the small machines a swarm is emulated on. Measured on a
+relayed 300-byte ping-pong: 110–115 µs of router CPU per round trip (two forwards) against 145–205 µs with Zenoh's
+default pools, and the same round-trip time (docs/performance.md)."""
 
 
 def node_environment(env: dict[str, str]) -> dict[str, str]:
@@ -115,10 +126,28 @@ def open_session(opts: ZenohOptions, keep_trying: Callable[[], bool] = lambda: F
     """Open a session; a client retries every second while the router is unreachable and ``keep_trying()``."""
     while True:
         try:
-            return zenoh.open(build_config(opts))
+            with router_runtime(opts.mode == "router"):
+                return zenoh.open(build_config(opts))
         except zenoh.ZError:
             if opts.mode != "client" or not keep_trying():
                 raise
+
+
+@contextlib.contextmanager
+def router_runtime(router: bool) -> Iterator[None]:
+    """While a router opens: ZENOH_RUNTIME set to :data:`ROUTER_RUNTIME` (unless the environment sets ZENOH_RUNTIME,
+    or COMMNAV_ROUTER_RUNTIME overrides it), then the environment as it was — Zenoh reads it once, when the
+    process's first session starts its runtime, and the nodes this process starts later keep their own
+    (:func:`node_environment`)."""
+    runtime = os.environ.get(ROUTER_RUNTIME_ENV, ROUTER_RUNTIME)
+    if not router or RUNTIME_ENV in os.environ or not runtime:
+        yield
+        return
+    os.environ[RUNTIME_ENV] = runtime
+    try:
+        yield
+    finally:
+        os.environ.pop(RUNTIME_ENV, None)
 
 
 SampleHandler = Callable[[str, bytes, int | None], None]
@@ -140,6 +169,10 @@ INLET_CAPACITY = 1 << 14
 robot; a paused node catches up from here)."""
 
 
+PUT = zenoh.SampleKind.PUT
+BLOCK = zenoh.CongestionControl.BLOCK
+
+
 def wake_key(pattern: str) -> str:
     """A concrete key matched by ``pattern`` (every wildcard chunk becomes ``_wake``), for session-local wake-ups."""
     return "/".join("_wake" if "*" in chunk or "$" in chunk else chunk for chunk in pattern.split("/"))
@@ -159,10 +192,11 @@ class Inlet:
         self.wake_key = wake_key(pattern)
         self.stamped = stamped
         self._sub = session.declare_subscriber(pattern, zenoh.handlers.FifoChannel(INLET_CAPACITY))
+        self._try_recv = self._sub.handler.try_recv  # bound once: taken several times per step
         self.received = 0
 
     def _unpack(self, sample: zenoh.Sample) -> tuple[str, bytes, int | None] | None:
-        if sample.kind != zenoh.SampleKind.PUT:
+        if sample.kind != PUT:
             return None
         payload = sample.payload.to_bytes()
         if not payload:
@@ -174,7 +208,7 @@ class Inlet:
     def take(self) -> tuple[str, bytes, int | None] | None:
         """The next waiting sample as (key, payload, publish time ns), skipping wake-ups; None if none is waiting."""
         while True:
-            sample = self._sub.handler.try_recv()
+            sample = self._try_recv()
             if sample is None:
                 return None
             item = self._unpack(sample)
@@ -204,17 +238,21 @@ class Waker:
         self.idle_s = idle_s
         self.blocked: Inlet | None = None  # set by the owner around Inlet.wait
         self._due: float | None = None
+        self._looks_at = -math.inf  # while the thread waits: when it will next look at _due (else −inf)
         self._cond = threading.Condition()
         self._closed = False
         self._thread = threading.Thread(target=self._run, name="commnav-waker", daemon=True)
         self._thread.start()
 
     def at(self, monotonic_s: float) -> None:
-        """Ring no later than ``monotonic_s`` (the earliest request wins until it has rung)."""
+        """Ring no later than ``monotonic_s`` (the earliest request wins until it has rung). The thread is woken
+        only for a time before the one it will look at its requests anyway (its idle ring): a lockstep node asks
+        for a deadline seconds away at every wait, and waking a thread to hear it costs more than the wait."""
         with self._cond:
             if self._due is None or monotonic_s < self._due:
                 self._due = monotonic_s
-                self._cond.notify()
+                if monotonic_s < self._looks_at:
+                    self._cond.notify()
 
     def now(self) -> None:
         self.at(0.0)
@@ -236,7 +274,9 @@ class Waker:
                     remaining = target - time.monotonic()
                     if remaining <= 0:
                         break
+                    self._looks_at = target
                     self._cond.wait(remaining)
+                    self._looks_at = -math.inf
                 if self._closed:
                     return
                 last = time.monotonic()
@@ -280,7 +320,7 @@ class ZenohBus:
                 expr = self.session.declare_keyexpr(key)
                 self._publishers[key] = expr
             self.published += 1
-        self.session.put(expr, data, congestion_control=zenoh.CongestionControl.BLOCK)
+        self.session.put(expr, data, congestion_control=BLOCK)
 
     def inlet(self, pattern: str, stamped: bool = False) -> Inlet:
         """A FIFO subscription on ``pattern`` drained by the caller (:class:`Inlet`; ``stamped``: with publish

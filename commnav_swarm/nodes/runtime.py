@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import base64
 import contextlib
+import cProfile
 import ctypes
 import logging
 import os
@@ -28,7 +29,7 @@ import time
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import msgspec
 import zenoh
@@ -36,24 +37,24 @@ import zenoh
 from commnav_swarm.bus.zenoh_bus import Inlet, Waker, ZenohBus, ZenohOptions, check_config_file
 from commnav_swarm.nodes.health import Heartbeat
 from commnav_swarm.protocol import events, keyspace
-from commnav_swarm.protocol.keys import Keys
+from commnav_swarm.protocol.keys import Keys, key_facts
 from commnav_swarm.protocol.messages import Message, NodeEvent, RejectedMessage, Relay, Relayed, encode
 from commnav_swarm.protocol.names import role_of
 
 
-@dataclass(frozen=True, slots=True)
-class Inbound:
+class Inbound(NamedTuple):
     """A decoded, validated message with where and when (wall clock) it arrived. Its publish time is not read: only
-    the recorder's raw samples carry one (:class:`RawSample`)."""
+    the recorder's raw samples carry one (:class:`RawSample`). A tuple: one is made per input, and a frozen
+    dataclass costs several times as much to build."""
 
     key: str
     msg: Message
     received_s: float
 
 
-@dataclass(frozen=True, slots=True)
-class RawSample:
-    """Bytes as they arrived on a raw inlet (the recorder decides their validity itself)."""
+class RawSample(NamedTuple):
+    """Bytes as they arrived on a raw inlet (the recorder decides their validity itself); a tuple, as
+    :class:`Inbound`."""
 
     key: str
     payload: bytes
@@ -72,6 +73,10 @@ RELAY_BYTES = 256 * 1024
 """A relay is sent early once it holds this many bytes (a step of a large swarm, or a burst of garbage)."""
 REJECTED_HEAD_BYTES = 256
 """How much of a rejected sample is relayed (as the recorder keeps of its own rejects)."""
+PROFILE_ENV = "COMMNAV_PROFILE_DIR"
+"""Set to a folder and every node profiles its main thread (cProfile) from start to stop, writing
+``<folder>/<role>-<name>.prof`` when it closes: CPU time of the thread, per call, in a real run (the profiler's own overhead
+inflates the many small calls)."""
 
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
@@ -149,7 +154,7 @@ class NodeRuntime:
         self.side: queue.SimpleQueue[Liveness] = queue.SimpleQueue()  # from Zenoh callback threads
         self.inlets: dict[str, Inlet] = {}  # relative pattern → inlet, in subscription order
         self.raw: set[str] = set()  # patterns whose samples are returned undecoded
-        self._held: tuple[Inlet, tuple[str, bytes, int | None]] | None = None
+        self._held: tuple[str, Inlet, tuple[str, bytes, int | None]] | None = None  # (pattern, inlet, sample)
         self.waker: Waker | None = None
         self.relaying = frozenset(keyspace.relayed_by(role))  # key families this node relays to the recorder
         self.relay: list[Relayed] = []  # samples of those families since the last flush_relay
@@ -161,6 +166,10 @@ class NodeRuntime:
         self._reject_lock = threading.Lock()
         self.bus: ZenohBus | None = None
         self.heartbeat = Heartbeat()
+        self.profile: cProfile.Profile | None = None
+        if os.environ.get(PROFILE_ENV):
+            self.profile = cProfile.Profile(time.thread_time_ns, 1e-9)  # CPU time: a shared machine preempts
+            self.profile.enable()
 
     # --- lifecycle ---------------------------------------------------------------------------------------------
 
@@ -237,7 +246,18 @@ class NodeRuntime:
             self.bus.close()
             self.bus = None
             self.heartbeat.stop()
+            self.dump_profile()
         self.log.info("stopped: %s", report)
+
+    def dump_profile(self) -> None:
+        """Write the main thread's profile (:data:`PROFILE_ENV`), if one was asked for."""
+        if self.profile is None:
+            return
+        self.profile.disable()
+        folder = Path(os.environ[PROFILE_ENV])
+        folder.mkdir(parents=True, exist_ok=True)
+        self.profile.dump_stats(folder / f"{self.role}-{self.name}.prof")
+        self.profile = None
 
     # --- inputs ------------------------------------------------------------------------------------------------
 
@@ -273,17 +293,19 @@ class NodeRuntime:
         key, payload, publish_ns = sample
         if pattern in self.raw:
             return RawSample(key, payload, publish_ns)
-        relative = self.keys.relative(key)
         try:
             msg = self.keys.accept(key, payload, self.robots)
         except RejectedMessage as exc:
-            if relative.split("/", 1)[0] in self.relaying:  # garbage too: the recorder files it
+            facts = key_facts(self.keys.prefix, key)
+            if facts.head in self.relaying:  # garbage too: the recorder files it
                 head = base64.b64encode(payload[:REJECTED_HEAD_BYTES]).decode()
-                self._relay(Relayed(key=relative, rejected=exc.reason, size=len(payload), head_b64=head), 0)
+                self._relay(Relayed(key=facts.relative, rejected=exc.reason, size=len(payload), head_b64=head), 0)
             self.reject(exc.reason, key, exc.detail)
             return None
-        if relative.split("/", 1)[0] in self.relaying:
-            self._relay(Relayed(key=relative, json=msgspec.Raw(payload)), len(payload))
+        if self.relaying:
+            facts = key_facts(self.keys.prefix, key)
+            if facts.head in self.relaying:
+                self._relay(Relayed(key=facts.relative, json=msgspec.Raw(payload)), len(payload))
         return Inbound(key, msg, time.time())
 
     def _take(self) -> Inbound | RawSample | Liveness | None:
@@ -294,7 +316,7 @@ class NodeRuntime:
             return self.side.get_nowait()
         held = self._held
         for pattern, inlet in self.inlets.items():
-            if held is not None and inlet is held[0]:
+            if held is not None and inlet is held[1]:
                 continue
             while (sample := inlet.take()) is not None:
                 item = self._accept(pattern, sample)
@@ -302,8 +324,7 @@ class NodeRuntime:
                     return item
         if held is not None:
             self._held = None
-            pattern = next(p for p, i in self.inlets.items() if i is held[0])
-            item = self._accept(pattern, held[1])
+            item = self._accept(held[0], held[2])
             if item is not None:
                 return item
             return self._take()
@@ -312,8 +333,8 @@ class NodeRuntime:
     def take_from(self, pattern: str) -> Inbound | RawSample | None:
         """The next input already waiting on inlet ``pattern`` (None if none)."""
         inlet = self.inlets[pattern]
-        if self._held is not None and self._held[0] is inlet:
-            sample, self._held = self._held[1], None
+        if self._held is not None and self._held[1] is inlet:
+            sample, self._held = self._held[2], None
             item = self._accept(pattern, sample)
             if item is not None:
                 return item
@@ -347,7 +368,7 @@ class NodeRuntime:
         if self._held is None:
             sample = self.waker.wait(inlet)
             if sample is not None:
-                self._held = (inlet, sample)
+                self._held = (pattern, inlet, sample)
 
     def ready(self) -> list[Inbound | RawSample | Liveness]:
         """Every input that is already here, without blocking (a stopping node keeps what arrived)."""
@@ -375,12 +396,11 @@ class NodeRuntime:
                 return None
             assert self.waker is not None
             self.waker.at(deadline)
-            inlet = self.inlets.get(expect) if expect is not None else None
-            if inlet is None:
-                inlet = next(iter(self.inlets.values()))
+            pattern = expect if expect is not None and expect in self.inlets else next(iter(self.inlets))
+            inlet = self.inlets[pattern]
             sample = self.waker.wait(inlet)
             if sample is not None:
-                self._held = (inlet, sample)
+                self._held = (pattern, inlet, sample)
 
     def reject(self, reason: str, key: str, detail: str) -> None:
         """Count one rejected input; the first of each reason is logged (and published as an event)."""
@@ -398,14 +418,14 @@ class NodeRuntime:
 
     def publish(self, key: str, msg: Message) -> None:
         assert self.bus is not None
-        self.last_step = max(self.last_step, msg.step)
-        relative = self.keys.relative(key)
-        if relative.split("/", 1)[0] in self.relaying:
-            data = encode(msg)
-            self.bus.publish_bytes(key, data)
-            self._relay(Relayed(key=relative, json=msgspec.Raw(data)), len(data))
-        else:
-            self.bus.publish(key, msg)
+        if msg.step > self.last_step:
+            self.last_step = msg.step
+        data = encode(msg)
+        self.bus.publish_bytes(key, data)
+        if self.relaying:
+            facts = key_facts(self.keys.prefix, key)
+            if facts.head in self.relaying:
+                self._relay(Relayed(key=facts.relative, json=msgspec.Raw(data)), len(data))
 
     def _relay(self, item: Relayed, size: int) -> None:
         self.relay.append(item)

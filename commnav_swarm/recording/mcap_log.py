@@ -34,6 +34,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, BinaryIO
 
+import msgspec
 from mcap.reader import make_reader
 from mcap.records import Attachment, Channel, Chunk, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
@@ -45,7 +46,7 @@ from commnav_swarm.environment import Environment
 from commnav_swarm.errors import DataError, UsageError, WriteFailed
 from commnav_swarm.history import History, HistoryBuilder
 from commnav_swarm.paths import input_file, output_file, write_atomically, write_failed
-from commnav_swarm.protocol.keys import Keys
+from commnav_swarm.protocol.keys import Keys, key_facts
 from commnav_swarm.protocol.messages import (
     JSON_SCHEMA_DIALECT,
     MESSAGE_TYPES,
@@ -185,7 +186,7 @@ class McapLog:
     def write(self, key: str, payload: bytes, publish_ns: int | None = None) -> bool:
         """Record one sample; returns whether it was a valid message of its key's type. ``publish_ns`` (the
         router's wall-clock timestamp) only feeds the ``commnav.wallclock`` metadata of the ticks."""
-        topic = "/" + self.keys.relative(key)
+        topic = "/" + key_facts(self.keys.prefix, key).relative
         try:
             msg = self.keys.accept(key, payload, len(self.env.scenario.robots))
             self.received_from[msg.sender] += 1  # arrived, even if filed under /_rejected below (a stale step)
@@ -246,9 +247,9 @@ class McapLog:
 
     def _write_view(self, view: StepView) -> None:
         """The scene and the figures of one finished step."""
-        self._write(self._scene, view.log_ns, view.log_ns, json.dumps(view.scene).encode())
+        self._write(self._scene, view.log_ns, view.log_ns, _json(view.scene))
         self.counts[SCENE_TOPIC] += 1
-        self._write(self._metrics, view.log_ns, view.log_ns, json.dumps(view.metrics).encode())
+        self._write(self._metrics, view.log_ns, view.log_ns, _json(view.metrics))
         self.counts[METRICS_TOPIC] += 1
         self.last_metrics = view.metrics
 
@@ -280,6 +281,15 @@ class McapLog:
                 self._writer.add_metadata(WALLCLOCK_METADATA, meta)
             self._writer.finish()
             self._file.close()
+
+
+_scene_encoder = msgspec.json.Encoder()
+
+
+def _json(figures: dict[str, Any]) -> bytes:
+    """A step's scene or figures as JSON: msgspec's encoder, several times faster than :func:`json.dumps` on these
+    nested dicts and lists of floats (the recorder writes two per step); the same values when read back."""
+    return _scene_encoder.encode(figures)
 
 
 # --- reading -------------------------------------------------------------------------------------------------
