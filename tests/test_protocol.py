@@ -96,3 +96,73 @@ def test_a_robot_id_outside_the_swarm_is_rejected_wherever_it_is_named(key: str,
         KEYS_.accept(key, m.encode(msg), 4)
     assert caught.value.reason == "unknown_robot"
     assert KEYS_.accept(key, m.encode(msg), 8) == msg  # the same message is valid in a swarm of 8
+
+
+P = (1.0, 2.0)
+PD = ((2.0, 0.5), (0.5, 1.0))
+
+
+B = m.Beacon(step=1, sender="5", robot=5, position_m=P, radius_m=1.0)  # from robot 5 of 4
+ESTIMATE = m.Estimate(step=1, sender="world", estimate_m=P, covariance_m2=PD, connected=())
+TICK_FROM_0 = m.Tick(step=1, sender="0", t_s=0.0, target_m=P, robots=(), positions_m=())
+
+
+def _outbox(packet: m.Message, peer: str = "base", step: int = 1, sender: str = "0") -> m.Outbox:
+    return m.Outbox(step=step, sender=sender, phase="sense", packets=(m.Addressed(peer=peer, msg=packet),))
+
+
+def _estimate(Y: m.Matrix2, step: int = 1, sender: str = "0", robot: int = 0) -> m.LocalEstimate:
+    return m.LocalEstimate(step=step, sender=sender, robot=robot, position_m=P, y=P, Y=Y)
+
+
+@pytest.mark.parametrize(
+    ("key", "payload", "reason"),
+    [
+        (KEYS_.tick, b"\xff\xfe not json", "malformed"),
+        (KEYS_.tick, b"{" + b" " * m.MAX_PAYLOAD_BYTES + b"}", "oversize"),
+        (KEYS_.tick, m.encode(ESTIMATE), "wrong_type"),
+        (KEYS_.prefix + "/nonsense", b"{}", "unknown_key"),
+        (KEYS_.tick, m.encode(TICK_FROM_0), "sender_mismatch"),
+        (KEYS_.tx("0"), m.encode(_outbox(_estimate(PD), sender="1")), "sender_mismatch"),
+        (KEYS_.rx("9"), m.encode(m.Inbox(step=1, sender="channel", phase="route_down")), "unknown_robot"),
+        (KEYS_.tx("0"), m.encode(_outbox(_estimate(((1.0, 0.0), (0.0, -1.0))))), "invalid"),
+        (KEYS_.tx("0"), m.encode(_outbox(_estimate(((1.0, 0.2), (0.3, 1.0))))), "invalid"),
+        (KEYS_.tx("0"), m.encode(_outbox(_estimate(PD, step=2))), "step_mismatch"),
+        (KEYS_.tx("0"), m.encode(_outbox(_estimate(PD, robot=1))), "sender_mismatch"),
+        (
+            KEYS_.rx("1"),
+            m.encode(m.Inbox(step=1, sender="channel", phase="route_down", packets=(m.Addressed(peer="5", msg=B),))),
+            "unknown_robot",
+        ),
+        (
+            KEYS_.report(1),
+            m.encode(m.RobotReport(step=1, sender="1", robot=2, position_m=P, controlled=True, neighbours=())),
+            "sender_mismatch",
+        ),
+        (
+            KEYS_.estimate,
+            m.encode(m.Estimate(step=1, sender="base", estimate_m=P, covariance_m2=PD, connected=(0, 6))),
+            "unknown_robot",
+        ),
+    ],
+)  # fmt: skip
+def test_every_rejection_rule_holds_at_the_edge(key: str, payload: bytes, reason: str) -> None:
+    """Garbage, oversize, the wrong type, a forged sender (of the message or of a packet), a robot out of range (in
+    the key, a packet's peer, the connected set), a packet of another step, an information matrix that is not
+    symmetric positive definite: each is rejected for its own reason, whichever shortcut the check takes."""
+    with pytest.raises(m.RejectedMessage) as caught:
+        KEYS_.accept(key, payload, 4)
+    assert caught.value.reason == reason
+
+
+def test_the_verdict_on_a_key_depends_on_the_swarm_it_is_checked_for() -> None:
+    """What is worked out once per key does not carry one swarm's size or name into another's check."""
+    inbox = m.encode(m.Inbox(step=1, sender="channel", phase="route_down"))
+    other = Keys("other")
+    with pytest.raises(m.RejectedMessage):
+        KEYS_.accept(KEYS_.rx("5"), inbox, 4)
+    assert KEYS_.accept(KEYS_.rx("5"), inbox, 6) == m.decode(inbox, m.Inbox)
+    with pytest.raises(m.RejectedMessage) as caught:
+        other.accept(KEYS_.rx("5"), inbox, 6)  # a key of another swarm is no key of this one
+    assert caught.value.reason == "unknown_key"
+    assert other.accept(other.rx("5"), inbox, 6) == m.decode(inbox, m.Inbox)

@@ -15,11 +15,10 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-import os
 import re
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -43,16 +42,9 @@ NODE_RUNTIME = (
     "(rx: (handover: app), acc: (handover: app), tx: (handover: app), net: (handover: app), app: (worker_threads: 1))"
 )
 """Zenoh's runtime for a node process (a client with one session): every pool hands over to one application
-worker thread. Set on the nodes only — in the router it serialises every session on one thread."""
-ROUTER_RUNTIME_ENV = "COMMNAV_ROUTER_RUNTIME"
-"""Set (to a ZENOH_RUNTIME value, or empty for Zenoh's default) to override :data:`ROUTER_RUNTIME`."""
-ROUTER_RUNTIME = (
-    "(rx: (handover: app), acc: (handover: app), tx: (handover: app), net: (handover: app), app: (worker_threads: 2))"
-)
-"""Zenoh's runtime for a router opened by this package (``commnav up``, ``commnav router``): every pool hands over
-to two application worker threads — one per core of the small machines a swarm is emulated on. Measured on a
-relayed 300-byte ping-pong: 110–115 µs of router CPU per round trip (two forwards) against 145–205 µs with Zenoh's
-default pools, and the same round-trip time (docs/performance.md)."""
+worker thread. Set on the nodes only — in the router it serialises every session on one thread, and a router whose
+pools all hand over to application threads (two, measured) stops forwarding anything once a sample of ~1 MB
+arrives (a test keeps a router forwarding such a sample)."""
 
 
 def node_environment(env: dict[str, str]) -> dict[str, str]:
@@ -126,28 +118,10 @@ def open_session(opts: ZenohOptions, keep_trying: Callable[[], bool] = lambda: F
     """Open a session; a client retries every second while the router is unreachable and ``keep_trying()``."""
     while True:
         try:
-            with router_runtime(opts.mode == "router"):
-                return zenoh.open(build_config(opts))
+            return zenoh.open(build_config(opts))
         except zenoh.ZError:
             if opts.mode != "client" or not keep_trying():
                 raise
-
-
-@contextlib.contextmanager
-def router_runtime(router: bool) -> Iterator[None]:
-    """While a router opens: ZENOH_RUNTIME set to :data:`ROUTER_RUNTIME` (unless the environment sets ZENOH_RUNTIME,
-    or COMMNAV_ROUTER_RUNTIME overrides it), then the environment as it was — Zenoh reads it once, when the
-    process's first session starts its runtime, and the nodes this process starts later keep their own
-    (:func:`node_environment`)."""
-    runtime = os.environ.get(ROUTER_RUNTIME_ENV, ROUTER_RUNTIME)
-    if not router or RUNTIME_ENV in os.environ or not runtime:
-        yield
-        return
-    os.environ[RUNTIME_ENV] = runtime
-    try:
-        yield
-    finally:
-        os.environ.pop(RUNTIME_ENV, None)
 
 
 SampleHandler = Callable[[str, bytes, int | None], None]

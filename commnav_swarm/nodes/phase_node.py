@@ -16,6 +16,7 @@ Subscribes and publishes what the protocol table lists for the role (:func:`keys
 
 from __future__ import annotations
 
+import functools
 import json
 import time
 import uuid
@@ -79,9 +80,9 @@ class PhaseNode:
         self.arrived_from: set[str] = set()  # the senders whose inputs the latest phase ran with
         self.roster = Roster(self) if self.source else None  # the node that opens each step keeps the roster
 
-    @property
+    @functools.cached_property
     def wait_s(self) -> float:
-        """This role's bounded wait for a lockstep phase."""
+        """This role's bounded wait for a lockstep phase (worked out once: it is asked at every phase)."""
         return wait_factor(self.role.name) * self.opts.phase_timeout_s
 
     # --- inputs ------------------------------------------------------------------------------------------------
@@ -150,20 +151,20 @@ class PhaseNode:
             return False
         return True
 
-    def senders(self, phase: Phase, step: int) -> set[str]:
+    def senders(self, phase: Phase, step: int) -> frozenset[str]:
         """Who sends the inputs of ``phase`` in ``step``: the nodes of the tick's roster (the world: its roster now,
         which shrinks when a robot is lost while it waits)."""
         robots = self.roster.robots() if self.roster is not None else self.ticks[step].robots
-        return senders(phase, robots)
+        return _senders(phase.name, robots)
 
-    def expected(self, phase: Phase, step: int) -> set[str]:
+    def expected(self, phase: Phase, step: int) -> frozenset[str]:
         """The senders of ``phase`` less any node known to be gone. "Not gone" rather than "seen alive": the tick
         says who takes part, and this node may learn of a token after the first tick (liveliness reaches each node
         on its own schedule)."""
         return self.senders(phase, step) - self.gone
 
     def missing(self, phase: Phase, step: int) -> set[str]:
-        return self.expected(phase, step) - set(self.inputs.get((step, phase.name), {}))
+        return set(self.expected(phase, step)).difference(self.inputs.get((step, phase.name), ()))
 
     def timed_out(self, phase: Phase, step: int) -> None:
         """Lockstep: the phase gave up waiting; the world drops the silent robots, any other node records it."""
@@ -355,6 +356,13 @@ class PhaseNode:
             raise
         finally:
             self.rt.close()
+
+
+@functools.lru_cache(maxsize=256)
+def _senders(phase: str, robots: tuple[int, ...]) -> frozenset[str]:
+    """:func:`senders` of a phase and roster, worked out once per roster: a phase asks after every input whether
+    its senders are in, and a roster changes only when a robot leaves or joins."""
+    return frozenset(senders(PHASE[phase], robots))
 
 
 def _nodes_of(role: Role, tick: Tick) -> list[str]:
