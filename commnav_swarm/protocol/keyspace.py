@@ -19,6 +19,7 @@ about three deliveries per robot and step.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Literal
 
 from commnav_swarm.protocol.messages import (
@@ -127,8 +128,10 @@ KEYS: tuple[KeySpec, ...] = (
 _BY_HEAD: dict[tuple[str, bool], KeySpec] = {(k.head, k.variable): k for k in KEYS}
 
 
+@lru_cache(maxsize=4096)
 def spec_of(relative_key: str) -> KeySpec | None:
-    """The family of a key relative to ``commnav/<swarm>/`` (``tick``, ``tx/3``), or None outside the scheme."""
+    """The family of a key relative to ``commnav/<swarm>/`` (``tick``, ``tx/3``), or None outside the scheme (cached:
+    nodes ask it for every input they file)."""
     parts = relative_key.split("/")
     if len(parts) > 2 or not all(parts):
         return None
@@ -169,6 +172,7 @@ def subscriptions(role: str, name: str) -> list[str]:
     ]
 
 
+@lru_cache(maxsize=16)
 def relayed_by(role: str) -> tuple[str, ...]:
     """The key families (heads: ``tx``, ``rx``, ``report``) a node of ``role`` relays to the recorder."""
     return tuple(spec.head for spec in KEYS if spec.relayed_by == role)
