@@ -75,8 +75,8 @@ REJECTED_HEAD_BYTES = 256
 """How much of a rejected sample is relayed (as the recorder keeps of its own rejects)."""
 PROFILE_ENV = "COMMNAV_PROFILE_DIR"
 """Set to a folder and every node profiles its main thread (cProfile) from start to stop, writing
-``<folder>/<role>-<name>.prof`` when it closes: CPU time of the thread, per call, in a real run (the profiler's own overhead
-inflates the many small calls)."""
+``<folder>/<role>-<name>.prof`` when it closes: the thread's CPU time per call in a real run (the profiler's own
+overhead inflates the many small calls)."""
 
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
