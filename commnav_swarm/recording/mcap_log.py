@@ -153,18 +153,23 @@ class McapLog:
         try:
             yield
         except OSError as exc:
-            with contextlib.suppress(OSError):
-                self._file.close()
-            if self._last_tick < 0:  # not a step recorded: no file is better than an empty one
-                self.path.unlink(missing_ok=True)
-                then = "nothing was recorded (the file was removed)"
-            else:
-                then = (
-                    f"it stopped at step {self._last_tick}: `commnav log recover {self.path} DST` with DST on a disk "
-                    "with space rescues what was written"
-                )
-            self.failed = write_failed(self.path, exc, "recording", then)
-            raise self.failed from None
+            raise self._failure(exc) from None
+
+    def _failure(self, exc: OSError) -> WriteFailed:
+        """The WriteFailed of a failed write (:meth:`_writing`): the file closed as it is, or removed if no step is
+        in it."""
+        with contextlib.suppress(OSError):
+            self._file.close()
+        if self._last_tick < 0:  # not a step recorded: no file is better than an empty one
+            self.path.unlink(missing_ok=True)
+            then = "nothing was recorded (the file was removed)"
+        else:
+            then = (
+                f"it stopped at step {self._last_tick}: `commnav log recover {self.path} DST` with DST on a disk "
+                "with space rescues what was written"
+            )
+        self.failed = write_failed(self.path, exc, "recording", then)
+        return self.failed
 
     def _channel(self, topic: str, schema_name: str, schema: dict[str, Any]) -> int:
         if schema_name not in self._schemas:
@@ -196,7 +201,9 @@ class McapLog:
         except RejectedMessage as exc:
             self.reject(key, payload, exc.reason, exc.detail)
             return False
-        with self._writing():
+        if self.failed is not None:
+            raise self.failed
+        try:  # what _writing does, without a context manager per message
             channel = self._channels.get(topic)
             if channel is None:
                 channel = self._channel(topic, SCHEMA_PREFIX + type(msg).__name__, json_schema(type(msg)))
@@ -209,6 +216,8 @@ class McapLog:
             for view in self._steps.add(msg):
                 self._write_view(view)
             self.maybe_flush()
+        except OSError as exc:
+            raise self._failure(exc) from None
         return True
 
     def reject(self, key: str, payload: bytes, reason: str, detail: str, size: int | None = None) -> None:
