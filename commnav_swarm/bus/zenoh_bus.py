@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import re
 import threading
 import time
@@ -41,7 +42,9 @@ NODE_RUNTIME = (
     "(rx: (handover: app), acc: (handover: app), tx: (handover: app), net: (handover: app), app: (worker_threads: 1))"
 )
 """Zenoh's runtime for a node process (a client with one session): every pool hands over to one application
-worker thread. Set on the nodes only — in the router it serialises every session on one thread."""
+worker thread. Set on the nodes only — in the router it serialises every session on one thread, and a router whose
+pools all hand over to application threads (two, measured) stops forwarding anything once a sample of ~1 MB
+arrives (a test keeps a router forwarding such a sample)."""
 
 
 def node_environment(env: dict[str, str]) -> dict[str, str]:
@@ -140,6 +143,10 @@ INLET_CAPACITY = 1 << 14
 robot; a paused node catches up from here)."""
 
 
+PUT = zenoh.SampleKind.PUT
+BLOCK = zenoh.CongestionControl.BLOCK
+
+
 def wake_key(pattern: str) -> str:
     """A concrete key matched by ``pattern`` (every wildcard chunk becomes ``_wake``), for session-local wake-ups."""
     return "/".join("_wake" if "*" in chunk or "$" in chunk else chunk for chunk in pattern.split("/"))
@@ -159,10 +166,11 @@ class Inlet:
         self.wake_key = wake_key(pattern)
         self.stamped = stamped
         self._sub = session.declare_subscriber(pattern, zenoh.handlers.FifoChannel(INLET_CAPACITY))
+        self._try_recv = self._sub.handler.try_recv  # bound once: taken several times per step
         self.received = 0
 
     def _unpack(self, sample: zenoh.Sample) -> tuple[str, bytes, int | None] | None:
-        if sample.kind != zenoh.SampleKind.PUT:
+        if sample.kind != PUT:
             return None
         payload = sample.payload.to_bytes()
         if not payload:
@@ -174,7 +182,7 @@ class Inlet:
     def take(self) -> tuple[str, bytes, int | None] | None:
         """The next waiting sample as (key, payload, publish time ns), skipping wake-ups; None if none is waiting."""
         while True:
-            sample = self._sub.handler.try_recv()
+            sample = self._try_recv()
             if sample is None:
                 return None
             item = self._unpack(sample)
@@ -204,17 +212,21 @@ class Waker:
         self.idle_s = idle_s
         self.blocked: Inlet | None = None  # set by the owner around Inlet.wait
         self._due: float | None = None
+        self._looks_at = -math.inf  # while the thread waits: when it will next look at _due (else −inf)
         self._cond = threading.Condition()
         self._closed = False
         self._thread = threading.Thread(target=self._run, name="commnav-waker", daemon=True)
         self._thread.start()
 
     def at(self, monotonic_s: float) -> None:
-        """Ring no later than ``monotonic_s`` (the earliest request wins until it has rung)."""
+        """Ring no later than ``monotonic_s`` (the earliest request wins until it has rung). The thread is woken
+        only for a time before the one it will look at its requests anyway (its idle ring): a lockstep node asks
+        for a deadline seconds away at every wait, and waking a thread to hear it costs more than the wait."""
         with self._cond:
             if self._due is None or monotonic_s < self._due:
                 self._due = monotonic_s
-                self._cond.notify()
+                if monotonic_s < self._looks_at:
+                    self._cond.notify()
 
     def now(self) -> None:
         self.at(0.0)
@@ -236,7 +248,9 @@ class Waker:
                     remaining = target - time.monotonic()
                     if remaining <= 0:
                         break
+                    self._looks_at = target
                     self._cond.wait(remaining)
+                    self._looks_at = -math.inf
                 if self._closed:
                     return
                 last = time.monotonic()
@@ -280,7 +294,7 @@ class ZenohBus:
                 expr = self.session.declare_keyexpr(key)
                 self._publishers[key] = expr
             self.published += 1
-        self.session.put(expr, data, congestion_control=zenoh.CongestionControl.BLOCK)
+        self.session.put(expr, data, congestion_control=BLOCK)
 
     def inlet(self, pattern: str, stamped: bool = False) -> Inlet:
         """A FIFO subscription on ``pattern`` drained by the caller (:class:`Inlet`; ``stamped``: with publish

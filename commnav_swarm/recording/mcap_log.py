@@ -34,6 +34,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, BinaryIO
 
+import msgspec
 from mcap.reader import make_reader
 from mcap.records import Attachment, Channel, Chunk, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
@@ -45,7 +46,7 @@ from commnav_swarm.environment import Environment
 from commnav_swarm.errors import DataError, UsageError, WriteFailed
 from commnav_swarm.history import History, HistoryBuilder
 from commnav_swarm.paths import input_file, output_file, write_atomically, write_failed
-from commnav_swarm.protocol.keys import Keys
+from commnav_swarm.protocol.keys import Keys, key_facts
 from commnav_swarm.protocol.messages import (
     JSON_SCHEMA_DIALECT,
     MESSAGE_TYPES,
@@ -152,18 +153,23 @@ class McapLog:
         try:
             yield
         except OSError as exc:
-            with contextlib.suppress(OSError):
-                self._file.close()
-            if self._last_tick < 0:  # not a step recorded: no file is better than an empty one
-                self.path.unlink(missing_ok=True)
-                then = "nothing was recorded (the file was removed)"
-            else:
-                then = (
-                    f"it stopped at step {self._last_tick}: `commnav log recover {self.path} DST` with DST on a disk "
-                    "with space rescues what was written"
-                )
-            self.failed = write_failed(self.path, exc, "recording", then)
-            raise self.failed from None
+            raise self._failure(exc) from None
+
+    def _failure(self, exc: OSError) -> WriteFailed:
+        """The WriteFailed of a failed write (:meth:`_writing`): the file closed as it is, or removed if no step is
+        in it."""
+        with contextlib.suppress(OSError):
+            self._file.close()
+        if self._last_tick < 0:  # not a step recorded: no file is better than an empty one
+            self.path.unlink(missing_ok=True)
+            then = "nothing was recorded (the file was removed)"
+        else:
+            then = (
+                f"it stopped at step {self._last_tick}: `commnav log recover {self.path} DST` with DST on a disk "
+                "with space rescues what was written"
+            )
+        self.failed = write_failed(self.path, exc, "recording", then)
+        return self.failed
 
     def _channel(self, topic: str, schema_name: str, schema: dict[str, Any]) -> int:
         if schema_name not in self._schemas:
@@ -185,7 +191,7 @@ class McapLog:
     def write(self, key: str, payload: bytes, publish_ns: int | None = None) -> bool:
         """Record one sample; returns whether it was a valid message of its key's type. ``publish_ns`` (the
         router's wall-clock timestamp) only feeds the ``commnav.wallclock`` metadata of the ticks."""
-        topic = "/" + self.keys.relative(key)
+        topic = "/" + key_facts(self.keys.prefix, key).relative
         try:
             msg = self.keys.accept(key, payload, len(self.env.scenario.robots))
             self.received_from[msg.sender] += 1  # arrived, even if filed under /_rejected below (a stale step)
@@ -195,7 +201,9 @@ class McapLog:
         except RejectedMessage as exc:
             self.reject(key, payload, exc.reason, exc.detail)
             return False
-        with self._writing():
+        if self.failed is not None:
+            raise self.failed
+        try:  # what _writing does, without a context manager per message
             channel = self._channels.get(topic)
             if channel is None:
                 channel = self._channel(topic, SCHEMA_PREFIX + type(msg).__name__, json_schema(type(msg)))
@@ -208,6 +216,8 @@ class McapLog:
             for view in self._steps.add(msg):
                 self._write_view(view)
             self.maybe_flush()
+        except OSError as exc:
+            raise self._failure(exc) from None
         return True
 
     def reject(self, key: str, payload: bytes, reason: str, detail: str, size: int | None = None) -> None:
@@ -246,9 +256,9 @@ class McapLog:
 
     def _write_view(self, view: StepView) -> None:
         """The scene and the figures of one finished step."""
-        self._write(self._scene, view.log_ns, view.log_ns, json.dumps(view.scene).encode())
+        self._write(self._scene, view.log_ns, view.log_ns, _json(view.scene))
         self.counts[SCENE_TOPIC] += 1
-        self._write(self._metrics, view.log_ns, view.log_ns, json.dumps(view.metrics).encode())
+        self._write(self._metrics, view.log_ns, view.log_ns, _json(view.metrics))
         self.counts[METRICS_TOPIC] += 1
         self.last_metrics = view.metrics
 
@@ -280,6 +290,15 @@ class McapLog:
                 self._writer.add_metadata(WALLCLOCK_METADATA, meta)
             self._writer.finish()
             self._file.close()
+
+
+_scene_encoder = msgspec.json.Encoder()
+
+
+def _json(figures: dict[str, Any]) -> bytes:
+    """A step's scene or figures as JSON: msgspec's encoder, several times faster than :func:`json.dumps` on these
+    nested dicts and lists of floats (the recorder writes two per step); the same values when read back."""
+    return _scene_encoder.encode(figures)
 
 
 # --- reading -------------------------------------------------------------------------------------------------
