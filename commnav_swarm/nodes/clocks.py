@@ -7,7 +7,9 @@ and never asks which clock it has.
   that already ran are late and dropped (a ``late`` event); a second input from one sender is a duplicate.
 - :class:`RealTime`: a phase runs at its share of the step period (the tick's wall clock) with whatever has arrived;
   inputs of a step that is over are dropped and their lateness recorded; a phase with an arrival function (the
-  proxy's routing) handles each input as it arrives instead.
+  proxy's routing) handles each input as it arrives instead. A node sleeps until its phase's deadline and then
+  drains what came meanwhile — it does not wake per input — and a node that knows the period (from an earlier tick)
+  sleeps through the tick too: a robot wakes once per step, at its act deadline.
 """
 
 from __future__ import annotations
@@ -43,6 +45,12 @@ class ClockedNode(Protocol):
 
     def deadline(self, step: int, share: float) -> float: ...
 
+    def predicted_deadline(self, step: int, share: float) -> float | None: ...
+
+    def sleep_until(self, wall_s: float) -> None: ...
+
+    def drain(self) -> None: ...
+
     def note_late(self, step: int, share: float, received_s: float) -> None: ...
 
     def flush_late(self, step: int) -> None: ...
@@ -56,6 +64,9 @@ class Lockstep:
     inputs_follow_tick = True  # a phase's inputs of a step come only after its tick, from every live sender
 
     def begin(self) -> None:
+        pass
+
+    def rest(self, node: ClockedNode, phases: tuple[Phase, ...], step: int) -> None:
         pass
 
     def wall(self, node: ClockedNode, step: int) -> tuple[float, float] | None:
@@ -109,9 +120,31 @@ class RealTime:
     def runs(self, phase: Phase) -> bool:
         return phase.on_arrival is None  # phases handled on arrival have nothing left to do at their share
 
+    def rest(self, node: ClockedNode, phases: tuple[Phase, ...], step: int) -> None:
+        """Before waiting for the tick of ``step``: a node whose next phase runs at a share with the inputs that
+        came (a robot's act, the base's fusion) sleeps until that deadline, predicted from the latest tick's wall
+        clock, and drains what came meanwhile — the tick among it — instead of waking on the tick and on each
+        input. A node whose first phase handles inputs on arrival (the proxy), or that knows no period yet (its
+        first tick), waits for the tick as before."""
+        first = next((p for p in phases if not p.ahead), None)
+        if first is None or first.on_arrival is not None or first.waits is None or step in node.ticks:
+            return
+        end = node.predicted_deadline(step, first.share)
+        if end is not None:
+            node.sleep_until(end)
+            node.drain()
+
     def wait(self, node: ClockedNode, phase: Phase, step: int) -> None:
         end = node.deadline(step, phase.share)
-        node.pump_until(lambda: step + 1 in node.ticks or node.finished, time.monotonic() + max(0.0, end - time.time()))
+        if phase.on_arrival is not None:  # the proxy routes each input the moment it comes: block on them
+            node.pump_until(
+                lambda: step + 1 in node.ticks or node.finished, time.monotonic() + max(0.0, end - time.time())
+            )
+            return
+        node.drain()  # a node that is behind (the next tick is in) runs at once
+        if step + 1 not in node.ticks and not node.finished:
+            node.sleep_until(end)
+            node.drain()
 
     def closed(self, node: ClockedNode, phase: Phase, step: int) -> bool:
         return step < node.step or (step, phase.name) in node.ran

@@ -204,6 +204,8 @@ class PhaseNode:
     def next_step(self) -> bool:
         """Wait for the tick of the current step (skipping ahead if it was missed while this node was paused);
         False once the world has announced the end of the run."""
+        if self.step < self.scn.steps:
+            self.clock.rest(self, self.phases, self.step)
         while not self.finished and self.step not in self.ticks:
             later = [k for k in self.ticks if k > self.step]
             if later:
@@ -241,6 +243,30 @@ class PhaseNode:
         """Wall-clock time at ``share`` of step ``step``'s period (0 if its tick carried no wall clock)."""
         wall, period = self.periods.get(step, (0.0, 0.0))
         return wall + share * period
+
+    def predicted_deadline(self, step: int, share: float) -> float | None:
+        """Wall-clock time at ``share`` of step ``step``, from the latest tick's wall clock (the world's steps start
+        one period apart); None before any tick carried one."""
+        if not self.periods:
+            return None
+        known = max(self.periods)
+        wall, period = self.periods[known]
+        return wall + (step - known + share) * period
+
+    def sleep_until(self, wall_s: float) -> None:
+        """Sleep until the wall-clock time ``wall_s`` without waking for inputs (they wait in the inlets); a stop
+        request ends the sleep at once (raises Stopped). Counted as one of the node's blocking waits."""
+        remaining = wall_s - time.time()
+        self.rt.heartbeat.beat()
+        if remaining <= 0:
+            return
+        self.rt.waits += 1
+        if self.rt.stop.wait(remaining):
+            raise Stopped
+
+    def drain(self) -> None:
+        """Handle every input that is already here, without blocking."""
+        self.pump_until(lambda: False, time.monotonic())
 
     def note_late(self, step: int, share: float, received_s: float) -> None:
         """An input of a step already closed: record how late it was against its deadline."""
