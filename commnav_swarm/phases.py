@@ -172,10 +172,10 @@ def _advance(ctx: StepContext, w: world.WorldState, reports: list[Message]) -> t
 PHASES: tuple[Phase, ...] = (
     Phase(TICK, WORLD, _tick, None, None, ("tick",), 0.0),
     Phase(ROUTE_UP, CHANNEL, _route_up, "tx/<src>", SENSE, ("rx/<dst>", "links"), 1.0, _route_now),
-    Phase(FUSE, BASE, _fuse, "rx/<dst>", ROUTE_UP, ("tx/<src>", "estimate", "map"), 0.4),
+    Phase(FUSE, BASE, _fuse, "rx/<dst>", ROUTE_UP, ("tx/<src>", "estimate", "map"), 0.3),
     Phase(ROUTE_DOWN, CHANNEL, _route_down, "tx/<src>", FUSE, ("rx/<dst>", "links"), 1.0, _route_now),
-    Phase(ACT, ROBOT, _act, "rx/<dst>", ROUTE_DOWN, ("report/<robot>",), 0.8),
-    Phase(SENSE, ROBOT, _sense, None, None, ("tx/<src>",), 0.8, ahead=True),
+    Phase(ACT, ROBOT, _act, "rx/<dst>", ROUTE_DOWN, ("report/<robot>",), 0.55),
+    Phase(SENSE, ROBOT, _sense, None, None, ("tx/<src>",), 0.55, ahead=True),
     Phase(ADVANCE, WORLD, _advance, "report/<robot>", ACT, (), 1.0),
 )  # fmt: skip
 """The phases of a step, in the order they run: name, role, step function, inputs (key family, publishing phase),

@@ -89,3 +89,18 @@ def test_a_robot_acts_then_senses_the_next_step_in_the_same_wake_up() -> None:
         assert any(p.role == phase.role for p in PHASES[: PHASES.index(phase)]), phase.name
     assert runs_for(PHASE[SENSE], 3, 10) == 4 and runs_for(PHASE[SENSE], 9, 10) is None
     assert runs_for(PHASE[ACT], 9, 10) == 9
+
+
+def test_the_real_time_shares_leave_the_robots_burst_the_widest_window() -> None:
+    """Real time: every phase that runs at a share with what arrived runs after the phase whose output it reads
+    (the tick opens the step, the base fuses the uplinks the proxy routed on it, the robots act on the downlink,
+    the world advances on their reports), and the robots' act — every robot at once, the step's largest burst of
+    work — leaves itself the widest window before the world reads its reports."""
+    timed = [p for p in PHASES if p.on_arrival is None and not p.ahead]
+    assert [p.share for p in timed] == sorted(p.share for p in timed)
+    for phase in (p for p in timed if p.after is not None):
+        source = PHASE[phase.after]
+        upstream = source if source.on_arrival is None else PHASE[PHASES[PHASES.index(source) - 1].name]
+        assert upstream.share < phase.share, phase.name
+    windows = {p.name: q.share - p.share for p, q in zip(timed, timed[1:], strict=False)}
+    assert max(windows, key=windows.__getitem__) == ACT, windows

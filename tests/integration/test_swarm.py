@@ -340,6 +340,32 @@ def test_realtime_lateness_is_recorded_and_told_apart_from_channel_drops(tmp_pat
     assert f"uplinks never sent in time {uplinks['missed']} of {uplinks['due']}" in warnings[0]
 
 
+def test_a_realtime_robot_wakes_once_per_step(tmp_path: Path) -> None:
+    """Real time, decentralized (a robot's inbox is one message per routed beacon, several per step): each robot
+    sleeps until its act deadline and drains what came — the tick and every inbox — instead of waking on each, so
+    over 60 steps at 20 Hz its main thread blocked about once per step; the base, which sleeps until its fusion
+    deadline, and the world, which sleeps until the end of each step, too. Nothing is lost by not waking: the
+    robots' uplinks of nearly every step were sent in time."""
+    steps = 60
+    record = tmp_path / "rt.mcap"
+    up = commnav(
+        "up", "--scenario", "fig3", "--mode", "decentralized", "--clock", "realtime", "--rate", "20",
+        "--steps", str(steps), "--record", str(record), "--json",
+    )  # fmt: skip
+    assert up.returncode == 0, up.stderr[-3000:]
+    summary = summary_of(up)
+    stopped = {e.sender: e.detail_as(Stopped) for e in events(record) if e.event == EventKind.STOPPED}
+    robots = {sender: report for sender, report in stopped.items() if sender.isdigit()}
+    assert sorted(robots) == ["0", "1", "2", "3"]
+    for sender, report in robots.items():
+        assert report is not None and report.received > 2 * steps, sender  # every tick and several inboxes came
+        assert report.waits < 1.5 * steps, f"robot {sender} blocked {report.waits} times in {steps} steps"
+    for node in ("base", "world"):
+        report = stopped[node]
+        assert report is not None and report.waits < 2.5 * steps, f"{node} blocked {report.waits} times"
+    assert summary["uplinks"]["missed"] <= 0.1 * summary["uplinks"]["due"]
+
+
 def test_a_frozen_robot_is_dropped_and_only_it(tmp_path: Path) -> None:
     """A robot that stops answering but keeps its liveliness token (SIGSTOP) is dropped after the bounded wait;
     the staggered waits keep every other robot in the swarm."""
