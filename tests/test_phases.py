@@ -4,6 +4,7 @@ services are the role table's, no node branches on the clock, and the phase name
 from __future__ import annotations
 
 import ast
+import itertools
 from pathlib import Path
 
 import yaml
@@ -102,5 +103,5 @@ def test_the_real_time_shares_leave_the_robots_burst_the_widest_window() -> None
         source = PHASE[phase.after]
         upstream = source if source.on_arrival is None else PHASE[PHASES[PHASES.index(source) - 1].name]
         assert upstream.share < phase.share, phase.name
-    windows = {p.name: q.share - p.share for p, q in zip(timed, timed[1:], strict=False)}
+    windows = {p.name: q.share - p.share for p, q in itertools.pairwise(timed)}
     assert max(windows, key=windows.__getitem__) == ACT, windows
