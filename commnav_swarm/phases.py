@@ -182,6 +182,10 @@ PHASES: tuple[Phase, ...] = (
 outputs, real-time share of the period, (real time) what is done with each input on arrival instead, and whether
 it runs ahead.
 
+The shares give each burst of a real-time step its window: the proxy routes the uplinks held for the tick before
+the base fuses at 0.3, the base's downlink is routed before the robots act at 0.55, and the robots — all of them
+at once, the largest burst — act, report and send their next outboxes before the world advances at 1.0.
+
 A row that runs **ahead** waits for nothing and runs for step k+1, in the same wake-up as its role's row before it
 in step k, with step k's tick (which carries what it needs of step k+1: the target x[k+1], ``Tick.next_target_m``),
 and never after the last step; a node's first step — tick 0, or the step a restarted robot is readmitted at — runs
