@@ -172,15 +172,19 @@ def _advance(ctx: StepContext, w: world.WorldState, reports: list[Message]) -> t
 PHASES: tuple[Phase, ...] = (
     Phase(TICK, WORLD, _tick, None, None, ("tick",), 0.0),
     Phase(ROUTE_UP, CHANNEL, _route_up, "tx/<src>", SENSE, ("rx/<dst>", "links"), 1.0, _route_now),
-    Phase(FUSE, BASE, _fuse, "rx/<dst>", ROUTE_UP, ("tx/<src>", "estimate", "map"), 0.4),
+    Phase(FUSE, BASE, _fuse, "rx/<dst>", ROUTE_UP, ("tx/<src>", "estimate", "map"), 0.3),
     Phase(ROUTE_DOWN, CHANNEL, _route_down, "tx/<src>", FUSE, ("rx/<dst>", "links"), 1.0, _route_now),
-    Phase(ACT, ROBOT, _act, "rx/<dst>", ROUTE_DOWN, ("report/<robot>",), 0.8),
-    Phase(SENSE, ROBOT, _sense, None, None, ("tx/<src>",), 0.8, ahead=True),
+    Phase(ACT, ROBOT, _act, "rx/<dst>", ROUTE_DOWN, ("report/<robot>",), 0.55),
+    Phase(SENSE, ROBOT, _sense, None, None, ("tx/<src>",), 0.55, ahead=True),
     Phase(ADVANCE, WORLD, _advance, "report/<robot>", ACT, (), 1.0),
 )  # fmt: skip
 """The phases of a step, in the order they run: name, role, step function, inputs (key family, publishing phase),
 outputs, real-time share of the period, (real time) what is done with each input on arrival instead, and whether
 it runs ahead.
+
+The shares give each burst of a real-time step its window: the proxy routes the uplinks held for the tick before
+the base fuses at 0.3, the base's downlink is routed before the robots act at 0.55, and the robots — all of them
+at once, the largest burst — act, report and send their next outboxes before the world advances at 1.0.
 
 A row that runs **ahead** waits for nothing and runs for step k+1, in the same wake-up as its role's row before it
 in step k, with step k's tick (which carries what it needs of step k+1: the target x[k+1], ``Tick.next_target_m``),
