@@ -11,10 +11,15 @@ import json
 import time
 from pathlib import Path
 
+import msgspec
+
 from commnav_swarm.nodes.common import NodeOptions
 from commnav_swarm.nodes.recorder_node import LEFT_GRACE_S, RecorderNode
+from commnav_swarm.nodes.runtime import RawSample
 from commnav_swarm.protocol.keys import Keys
-from commnav_swarm.protocol.messages import NodeEvent, RobotReport, Tick, encode
+from commnav_swarm.protocol.messages import NodeEvent, Relay, Relayed, RobotReport, Tick, encode
+from commnav_swarm.protocol.names import SENSE
+from commnav_swarm.protocol.packets import outbox
 from commnav_swarm.recording.mcap_log import McapLog
 
 KEYS = Keys()
@@ -87,4 +92,22 @@ def test_garbage_from_a_stranger_does_not_end_the_recording(tmp_path: Path) -> N
     node.record(log, KEYS.event("world"), event("base", "run_complete", step=1))  # forged: wrong sender for key
     assert not node.finished(log)
     assert log.received_from["world"] == 0
+    log.close()
+
+
+def test_a_relayed_outbox_of_the_step_ahead_waits_for_its_tick_instead_of_being_rejected(tmp_path: Path) -> None:
+    """A robot sends its outbox of step k+1 during step k (its sense row runs ahead), so the proxy's relay of step k
+    carries it; a recorder one tick behind the proxy (real time, a swarm waking at once) unpacks that relay while
+    its last tick is k−1. The outbox must be written once tick k is in, not filed as an unexpected step."""
+    node, log = recorder(tmp_path)
+    node.on_token("world", True)
+    for k in (0, 1):
+        node.order(log, RawSample(KEYS.tick, tick(k), None))
+    ahead = outbox(3, "0", SENSE, [])
+    relay = Relay(step=2, sender="channel", items=(Relayed(key="tx/0", json=msgspec.Raw(encode(ahead))),))
+    node.order(log, RawSample(KEYS.prefix + "/log/channel", encode(relay), None))
+    node.order(log, RawSample(KEYS.tick, tick(2), None))
+    node.order(log, None)  # the end of the recording: everything held is written
+    assert dict(log.rejected) == {}
+    assert log.counts["/tx/0"] == 1
     log.close()

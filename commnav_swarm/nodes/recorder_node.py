@@ -90,8 +90,8 @@ class RecorderNode:
             self.note(key, payload)
 
     def unpack(self, log: McapLog, key: str, payload: bytes) -> None:
-        """The samples of a relay, each on its own channel (checked like any other sample); a relay that does not
-        decode, or a sample of a family its sender does not relay, is filed as rejected."""
+        """The samples of a relay, each on its own channel (checked and ordered like any other sample); a relay that
+        does not decode, or a sample of a family its sender does not relay, is filed as rejected."""
         prefix = self.rt.keys.prefix
         try:
             relay = self.rt.keys.accept(key, payload, len(self.scn.robots))
@@ -112,8 +112,9 @@ class RecorderNode:
                     head = b""
                 log.reject(key, head, item.rejected, f"rejected by {relay.sender}", size=item.size)
                 continue
-            data = bytes(item.json)
-            self.record(log, f"{prefix}/{item.key}", data)
+            # In step order like a sample of its own: a relay of step k carries the robots' outboxes of step k+1
+            # (their sense row runs ahead), which must wait for tick k if this recorder is a tick behind.
+            self.order(log, RawSample(f"{prefix}/{item.key}", bytes(item.json), None))
 
     def note(self, key: str, payload: bytes) -> None:
         """Track lifecycle events (run_complete, stopped) from what is being recorded."""
