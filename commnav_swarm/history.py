@@ -307,7 +307,9 @@ def summary(h: History) -> Summary:
     errors = metrics.sweet_spot_errors_m(h.positions_m[1:], h.target_m, r_s)  # (K, N)
     final_error = errors[K - 1] if K else metrics.sweet_spot_errors_m(h.positions_m[:1], final_x[None], r_s)[0]
     sent, delivered = h.uplink_sent(), h.uplink_delivered()
-    whole, alive_only = metrics.connected_fractions(delivered, h.alive)
+    # N_b[k], the base's own list: the uplinks it fused in its step. In lockstep every delivered uplink is fused;
+    # in real time one delivered after the base's deadline is not, and the base planned without that robot.
+    whole, alive_only = metrics.connected_fractions(h.connected, h.alive)
     disc = h.env.disc
     clearance = metrics.min_clearance_m(
         h.positions_m, h.env.robot_radii_m, h.env.obstacle_centers_m, h.env.obstacle_radii_m, s.workspace.radius_m

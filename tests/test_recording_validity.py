@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 import jsonschema
+import msgspec
 import pytest
 from mcap.reader import make_reader
 
@@ -107,3 +108,20 @@ def test_a_cut_off_stream_ends_on_its_last_complete_step(tmp_path: Path) -> None
     assert complete.steps == 20 and partial.steps == 19 and partial.steps_planned == 20
     assert all(p[0] is not None for p in partial.final.positions_m)  # no robot shown as lost
     assert all(e is not None for e in partial.final.sweet_spot_error_m)
+
+
+def test_an_uplink_the_base_did_not_fuse_in_its_step_does_not_count_as_connected(tmp_path: Path) -> None:
+    """Real time: an uplink can reach the base after the base fused its step (the channel delivered it, the base
+    planned without it). N_b[k] is the base's own list; the connected fraction counts that, not the deliveries."""
+    path = tmp_path / "run.mcap"
+    assert commnav("sim", "--steps", "4", "--record", str(path)).returncode == 0
+    _scn, env = prepared("fig3", "steps=4")
+    honest = HistoryBuilder(env)
+    for topic, msg in recorded_messages(path):
+        if topic == "/estimate" and msg.step == 1:  # the base fused step 1 before robot 0's uplink came
+            msg = msgspec.structs.replace(msg, connected=tuple(j for j in msg.connected if j != 0))
+        honest.observe(topic, msg)
+    h = honest.finish()
+    assert h.uplink_delivered()[1, 0]  # the channel did deliver it
+    s = summary(h)
+    assert s.connected_fraction[0] == pytest.approx(3 / 4) and s.connected_fraction[1:] == [1.0, 1.0, 1.0]
