@@ -15,9 +15,20 @@ from commnav_swarm.history import HistoryBuilder, summary
 from commnav_swarm.launch.supervisor import lateness_warning
 from commnav_swarm.model.channel import rician_gain
 from commnav_swarm.protocol.events import EventKind
-from commnav_swarm.protocol.messages import Inbox, LinkBatch, LinkDecision, NodeEvent, Outbox, RobotReport, Tick
+from commnav_swarm.protocol.messages import (
+    Estimate,
+    Inbox,
+    LinkBatch,
+    LinkDecision,
+    NodeEvent,
+    Outbox,
+    RobotReport,
+    Tick,
+)
 from commnav_swarm.runs import prepare
 from commnav_swarm.summary import Packets, Summary, Uplinks
+
+COV = ((1.0, 0.0), (0.0, 1.0))
 
 
 def world_tick(k: int, positions_m: tuple[tuple[float, float], ...], wall_time_s: float | None = None) -> Tick:
@@ -160,6 +171,8 @@ def test_a_robot_that_sent_no_uplink_in_time_is_counted_and_named(capsys: pytest
             for j in senders
         )
         builder.observe("", LinkBatch(step=k, sender="channel", phase="realtime", decisions=decisions))
+        fused = tuple(int(j) for j in senders)  # N_b[k]: the base fused what reached it
+        builder.observe("", Estimate(step=k, sender="base", estimate_m=(2.0, 0.0), covariance_m2=COV, connected=fused))
         for j, p in enumerate(positions):
             builder.observe(
                 "", RobotReport(step=k, sender=str(j), robot=j, position_m=p, controlled=True, neighbours=())

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import msgspec
 import pytest
 
 from commnav_swarm.launch.security import access_control
@@ -79,7 +80,15 @@ def test_history_codes_are_the_packet_table_order() -> None:
     [
         (
             KEYS_.tick,
-            m.Tick(step=1, sender="world", t_s=0.1, target_m=(0, 0), robots=(0, 4), positions_m=((0, 0),) * 2),
+            m.Tick(
+                step=1,
+                sender="world",
+                t_s=0.1,
+                target_m=(0, 0),
+                robots=(0, 4),
+                positions_m=((0, 0),) * 2,
+                next_target_m=(0, 0),
+            ),
         ),
         (
             KEYS_.report(1),
@@ -105,6 +114,7 @@ PD = ((2.0, 0.5), (0.5, 1.0))
 B = m.Beacon(step=1, sender="5", robot=5, position_m=P, radius_m=1.0)  # from robot 5 of 4
 ESTIMATE = m.Estimate(step=1, sender="world", estimate_m=P, covariance_m2=PD, connected=())
 TICK_FROM_0 = m.Tick(step=1, sender="0", t_s=0.0, target_m=P, robots=(), positions_m=())
+TICK_FROM_WORLD = m.Tick(step=1, sender="world", t_s=0.0, target_m=P, robots=(), positions_m=(), next_target_m=P)
 
 
 def _outbox(packet: m.Message, peer: str = "base", step: int = 1, sender: str = "0") -> m.Outbox:
@@ -123,6 +133,7 @@ def _estimate(Y: m.Matrix2, step: int = 1, sender: str = "0", robot: int = 0) ->
         (KEYS_.tick, m.encode(ESTIMATE), "wrong_type"),
         (KEYS_.prefix + "/nonsense", b"{}", "unknown_key"),
         (KEYS_.tick, m.encode(TICK_FROM_0), "sender_mismatch"),
+        (KEYS_.tick, m.encode(msgspec.structs.replace(TICK_FROM_WORLD, next_target_m=None)), "invalid"),  # older world
         (KEYS_.tx("0"), m.encode(_outbox(_estimate(PD), sender="1")), "sender_mismatch"),
         (KEYS_.rx("9"), m.encode(m.Inbox(step=1, sender="channel", phase="route_down")), "unknown_robot"),
         (KEYS_.tx("0"), m.encode(_outbox(_estimate(((1.0, 0.0), (0.0, -1.0))))), "invalid"),

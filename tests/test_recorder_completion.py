@@ -30,7 +30,17 @@ def event(sender: str, name: str, detail: str = "", step: int = 0) -> bytes:
 
 
 def tick(step: int) -> bytes:
-    return encode(Tick(step=step, sender="world", t_s=0.1 * step, target_m=(0.0, 0.0), robots=(), positions_m=()))
+    return encode(
+        Tick(
+            step=step,
+            sender="world",
+            t_s=0.1 * step,
+            target_m=(0.0, 0.0),
+            robots=(),
+            positions_m=(),
+            next_target_m=(0.0, 0.0),
+        )
+    )
 
 
 def recorder(tmp_path: Path) -> tuple[RecorderNode, McapLog]:

@@ -66,7 +66,15 @@ def test_one_clock_even_for_rejected_input(tmp_path: Path) -> None:
     log = McapLog(path, keys, env)
     steps = 12
     for k in range(steps):
-        tick = Tick(step=k, sender="world", t_s=k * scn.dt_s, target_m=(0.0, 0.0), robots=(), positions_m=())
+        tick = Tick(
+            step=k,
+            sender="world",
+            t_s=k * scn.dt_s,
+            target_m=(0.0, 0.0),
+            robots=(),
+            positions_m=(),
+            next_target_m=(0.0, 0.0),
+        )
         assert log.write(keys.tick, encode(tick), publish_ns=1_700_000_000_000_000_000 + k)
         assert not log.write(keys.tick, b"\xff garbage", publish_ns=1_800_000_000_000_000_000)
     log.close()

@@ -275,6 +275,10 @@ def _in_range(ids: tuple[int, ...], robots: int) -> bool:
 
 
 def _tick_error(facts: KeyFacts, msg: Tick, robots: int) -> Problem:
+    """The roster in range, and the target of the next step there: the robots sense step k+1 from tick k (a tick
+    without it comes from a world of an earlier version; recordings of one still read, they are not checked)."""
+    if msg.next_target_m is None:
+        return "invalid", f"tick {msg.step} carries no next_target_m (a world of an earlier version)"
     return None if _in_range(msg.robots, robots) else _robot_ids_in_range(facts, msg, robots)
 
 

@@ -44,7 +44,7 @@ def valid_samples() -> list[m.Message]:
     meas = m.Measurement(step=FAR, sender="0", robot=0, position_m=p, z_m=p)
     ctrl = m.Control(step=FAR, sender="base", robot=3, u_m=p)
     return [
-        m.Tick(step=FAR, sender="world", t_s=0.0, target_m=p, robots=(0,), positions_m=(p,)),
+        m.Tick(step=FAR, sender="world", t_s=0.0, target_m=p, robots=(0,), positions_m=(p,), next_target_m=p),
         meas,
         m.Outbox(step=FAR, sender="0", phase="sense", packets=(m.Addressed(peer="base", msg=meas),)),
         m.Outbox(step=2, sender="1", phase="sense", packets=(m.Addressed(peer="base", msg=meas),)),  # forged packet
