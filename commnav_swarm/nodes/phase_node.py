@@ -27,6 +27,7 @@ from commnav_swarm.control.registry import ControllerError
 from commnav_swarm.errors import UsageError
 from commnav_swarm.nodes.clocks import clock_of
 from commnav_swarm.nodes.common import SETTLE_S, TICK, TICK_WINDOW
+from commnav_swarm.nodes.health import PERIOD_S as HEARTBEAT_PERIOD_S
 from commnav_swarm.nodes.roster import Roster
 from commnav_swarm.nodes.runtime import Inbound, Liveness, NodeRuntime, Stopped
 from commnav_swarm.options import NodeOptions
@@ -262,8 +263,11 @@ class PhaseNode:
         if remaining <= 0:
             return
         self.rt.waits += 1
-        if self.rt.stop.wait(remaining):
-            raise Stopped
+        while remaining > 0:  # in slices of the heartbeat's period: a slow clock's node stays healthy meanwhile
+            if self.rt.stop.wait(min(remaining, HEARTBEAT_PERIOD_S)):
+                raise Stopped
+            self.rt.heartbeat.beat()
+            remaining = wall_s - time.time()
 
     def drain(self) -> None:
         """Handle every input that is already here, without blocking."""
