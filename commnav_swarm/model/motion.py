@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 from commnav_swarm.model.keyed_random import Purpose, uniforms
 
@@ -42,6 +43,14 @@ def reach_m(length_m: float) -> float:
     return SAFETY_MARGIN_M + length_m / min(ROBOT_GAP_SHARE, STATIC_GAP_SHARE) + REACH_SLACK_M
 
 
+def reach_box_m(length_m: Any, radius_m: Any, other_radius_m: float) -> Any:
+    """Half the side of the square around a robot of ``radius_m`` outside which a body of ``other_radius_m`` (or
+    less) cannot make the shield shorten a step of ``length_m``: :func:`reach_m` plus both radii. The one bounding
+    box of every "within reach" test (the shield's, a robot's choice of bodies, the planner's proximity check);
+    floats, or NumPy arrays of steps and radii."""
+    return reach_m(length_m) + radius_m + other_radius_m + REACH_SLACK_M
+
+
 def robots_within_reach(
     position_m: tuple[float, float],
     radius_m: float,
@@ -63,7 +72,7 @@ def robots_within_reach(
     length = math.hypot(ux, uy)
     if length == 0.0:
         return []  # the shield returns a zero step without looking at any body
-    box = reach_m(length) + radius_m + max(radii, default=0.0) + REACH_SLACK_M
+    box = reach_box_m(length, radius_m, max(radii, default=0.0))
     qx, qy = position_m
     lo_x, hi_x, lo_y, hi_y = qx - box, qx + box, qy - box, qy + box
     return [
@@ -95,7 +104,7 @@ def shielded_step(
     qx, qy = position_m
     dx, dy = ux / length, uy / length
     limit = length
-    box = reach_m(length) + radius_m + REACH_SLACK_M  # plus a body's radius: beyond, it cannot bind (reach_m)
+    box = reach_box_m(length, radius_m, 0.0)  # plus a body's radius: beyond, it cannot bind
     for bodies, share in ((others, ROBOT_GAP_SHARE), (statics, STATIC_GAP_SHARE)):
         for ox, oy, r in bodies:
             cx, cy = ox - qx, oy - qy

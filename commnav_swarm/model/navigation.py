@@ -44,11 +44,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from commnav_swarm.model.motion import (
-    REACH_SLACK_M,
-    reach_m,
-    shielded_step,
-)
+from commnav_swarm.model.motion import reach_box_m, reach_m, robots_within_reach, shielded_step
 
 MAX_HALVINGS = 12
 """Backtracking halvings of a step before the robot stands still (0.5 m / 2¹² ≈ 0.1 mm)."""
@@ -517,7 +513,7 @@ def _proximity_ok(
     robots: list[int],
     known_l: list[int],
     world: NavWorld,
-    candidates: list[list[int]] | None = None,
+    candidates: list[list[Body]] | None = None,
 ) -> bool:
     """:func:`proximity_ok` on plain floats and index lists (rows of ``u`` are (ux, uy)).
 
@@ -532,7 +528,7 @@ def _proximity_ok(
     r_c = world.disc_radius_m
     if candidates is None:
         candidates = _candidates(ql, rl, u, robots, known_l)
-    for (ux, uy), i, near_j in zip(u, robots, candidates, strict=True):
+    for (ux, uy), i, others in zip(u, robots, candidates, strict=True):
         length = math.sqrt(ux * ux + uy * uy)
         if length == 0.0:
             continue
@@ -546,9 +542,8 @@ def _proximity_ok(
                 if not math.hypot(ox - qx, oy - qy) - ro - ri > reach:
                     near = True
                     break
-        if not near and not near_j:
+        if not near and not others:
             continue  # nothing within reach: the shield leaves this step as it is
-        others = [(ql[j][0], ql[j][1], rl[j]) for j in near_j]
         if not near:
             for ox, oy, ro in others:
                 if not math.hypot(ox - qx, oy - qy) - ro - ri > reach:
@@ -567,44 +562,39 @@ CANDIDATES_ON_ARRAYS = 256
 a Python comparison per pair: ~10× faster at N = 64); below, on plain floats. Both keep the same bodies."""
 
 
+Body = tuple[float, float, float]
+"""A body the shield looks at: (x, y, radius)."""
+
+
 def _candidates(
     ql: list[list[float]], rl: list[float], u: list, robots: list[int], known_l: list[int]
-) -> list[list[int]]:
-    """Per robot (row of ``u``), the known bodies j ≠ i in ``known_l`` order that its shield may have to look at:
-    those whose |Δx| and |Δy| are both below the step's reach plus both radii (NaN positions kept), a superset of
-    those within reach (:func:`~commnav_swarm.model.motion.robots_within_reach`)."""
+) -> list[list[Body]]:
+    """Per robot (row of ``u``), the known bodies j ≠ i, in ``known_l`` order, that its shield may have to look at:
+    those inside the step's reach box (:func:`~commnav_swarm.model.motion.reach_box_m`; NaN positions kept) — the
+    bodies :func:`~commnav_swarm.model.motion.robots_within_reach` gives a robot, on arrays for many pairs."""
     if not known_l:
         return [[] for _ in robots]
     if len(robots) * len(known_l) <= CANDIDATES_ALL_UP_TO:  # a handful of bodies: the box test would cost more
-        return [[j for j in known_l if j != i] for i in robots]
-    r_max = max(rl[j] for j in known_l)
+        return [[(ql[j][0], ql[j][1], rl[j]) for j in known_l if j != i] for i in robots]
     if len(robots) * len(known_l) < CANDIDATES_ON_ARRAYS:
-        out = []
-        for (ux, uy), i in zip(u, robots, strict=True):
-            box = reach_m(math.sqrt(ux * ux + uy * uy)) + rl[i] + r_max + REACH_SLACK_M
-            qx, qy = ql[i]
-            lo_x, hi_x, lo_y, hi_y = qx - box, qx + box, qy - box, qy + box
-            out.append(
-                [
-                    j
-                    for j in known_l
-                    if not (ql[j][0] <= lo_x or ql[j][0] >= hi_x or ql[j][1] <= lo_y or ql[j][1] >= hi_y) and j != i
-                ]
-            )
-        return out
+        known_q = [ql[j] for j in known_l]
+        return [
+            robots_within_reach(ql[i], rl[i], (ux, uy), i, known_l, known_q, rl)
+            for (ux, uy), i in zip(u, robots, strict=True)
+        ]
     q = np.array(ql, dtype=float)
     known = np.array(known_l, dtype=np.intp)
     rows = np.array(robots, dtype=np.intp)
     steps = np.array(u, dtype=float).reshape(-1, 2)
     length = np.sqrt(steps[:, 0] * steps[:, 0] + steps[:, 1] * steps[:, 1])
-    box = (reach_m(length) + np.array(rl)[rows] + r_max + REACH_SLACK_M)[:, None]
+    box = reach_box_m(length, np.array(rl)[rows], max(rl[j] for j in known_l))[:, None]
     dx = np.abs(q[known, 0][None, :] - q[rows, 0][:, None])
     dy = np.abs(q[known, 1][None, :] - q[rows, 1][:, None])
-    keep = ~((dx >= box) | (dy >= box)) & (known[None, :] != rows[:, None])
-    out = [[] for _ in robots]
+    keep = ~((dx >= box) | (dy >= box)) & (known[None, :] != rows[:, None]) & (length[:, None] > 0.0)
+    out: list[list[Body]] = [[] for _ in robots]
     hit_rows, hit_cols = np.nonzero(keep)
     for r, j in zip(hit_rows.tolist(), known[hit_cols].tolist(), strict=True):
-        out[r].append(j)
+        out[r].append((ql[j][0], ql[j][1], rl[j]))
     return out
 
 
