@@ -298,17 +298,24 @@ class NodeRuntime:
         try:
             msg = self.keys.accept(key, payload, self.robots)
         except RejectedMessage as exc:
-            facts = key_facts(self.keys.prefix, key)
-            if facts.head in self.relaying:  # garbage too: the recorder files it
+            relayed = self._relayed_as(key)
+            if relayed is not None:  # garbage too: the recorder files it
                 head = base64.b64encode(payload[:REJECTED_HEAD_BYTES]).decode()
-                self._relay(Relayed(key=facts.relative, rejected=exc.reason, size=len(payload), head_b64=head), 0)
+                self._relay(Relayed(key=relayed, rejected=exc.reason, size=len(payload), head_b64=head), 0)
             self.reject(exc.reason, key, exc.detail)
             return None
-        if self.relaying:
-            facts = key_facts(self.keys.prefix, key)
-            if facts.head in self.relaying:
-                self._relay(Relayed(key=facts.relative, json=msgspec.Raw(payload)), len(payload))
+        relayed = self._relayed_as(key)
+        if relayed is not None:
+            self._relay(Relayed(key=relayed, json=msgspec.Raw(payload)), len(payload))
         return Inbound(key, msg, time.time())
+
+    def _relayed_as(self, key: str) -> str | None:
+        """The key (below the swarm's prefix) under which this node relays a sample of ``key`` to the recorder;
+        None if it does not relay that family (a node that relays nothing does not look at the key)."""
+        if not self.relaying:
+            return None
+        facts = key_facts(self.keys.prefix, key)
+        return facts.relative if facts.head in self.relaying else None
 
     def _take(self) -> Inbound | RawSample | Liveness | None:
         """The next input that is already here: liveliness first, then every inlet but the one a blocking wait
@@ -426,10 +433,9 @@ class NodeRuntime:
             self.last_step = msg.step
         data = encode(msg)
         self.bus.publish_bytes(key, data)
-        if self.relaying:
-            facts = key_facts(self.keys.prefix, key)
-            if facts.head in self.relaying:
-                self._relay(Relayed(key=facts.relative, json=msgspec.Raw(data)), len(data))
+        relayed = self._relayed_as(key)
+        if relayed is not None:
+            self._relay(Relayed(key=relayed, json=msgspec.Raw(data)), len(data))
 
     def _relay(self, item: Relayed, size: int) -> None:
         self.relay.append(item)

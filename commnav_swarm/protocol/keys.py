@@ -154,7 +154,7 @@ class Keys:
 
     def relative(self, key: str) -> str:
         """The part of ``key`` after ``commnav/<swarm>/``."""
-        return key[len(self.prefix) + 1 :] if key.startswith(self.prefix + "/") else key
+        return key_facts(self.prefix, key).relative
 
 
 @dataclass(frozen=True, slots=True)
@@ -173,14 +173,15 @@ class KeyFacts:
 @lru_cache(maxsize=65536)
 def key_facts(prefix: str, key: str) -> KeyFacts:
     """The facts of ``key`` in the swarm under ``prefix`` (cached: a swarm has a few keys per node)."""
-    relative = key[len(prefix) + 1 :] if key.startswith(prefix + "/") else key
+    inside = key.startswith(prefix + "/")
+    relative = key[len(prefix) + 1 :] if inside else key
     parts = relative.split("/")
     chunk = parts[1] if len(parts) == 2 else None
     spec = keyspace.spec_of(relative)
     return KeyFacts(
         relative=relative,
         head=parts[0],
-        message=spec.message if spec is not None and key.startswith(prefix + "/") else None,
+        message=spec.message if spec is not None and inside else None,
         sender=keyspace.sender_of(relative),
         chunk=chunk,
         key_robot=int(chunk) if chunk is not None and chunk.isdigit() else None,

@@ -70,8 +70,7 @@ def sense(
     at once, from its new position, without waiting for the next tick)."""
     k = tick.step + 1 if ahead else tick.step
     truth = tick.next_target_m if ahead else tick.target_m
-    if truth is None:
-        raise ValueError(f"tick {tick.step} carries no next target: it comes from a world of an earlier version")
+    assert truth is not None  # the edge check rejects a tick without it (a world of an earlier version)
     me = robot_node(s.robot)
     q = np.asarray(s.position_m)
     z_m = measure(q, np.asarray(truth), sensing.params, sensing.seed, s.robot, k)
