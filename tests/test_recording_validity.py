@@ -14,6 +14,7 @@ from mcap.reader import make_reader
 from commnav_swarm.history import HistoryBuilder, summary
 from commnav_swarm.protocol.keys import Keys
 from commnav_swarm.protocol.messages import Message, NodeEvent, Tick, decode, encode
+from commnav_swarm.recording import report
 from commnav_swarm.recording.mcap_log import REJECTED_TOPIC, TYPES_BY_SCHEMA, McapLog, info
 from tests.conftest import prepared
 from tests.integration.swarm import commnav
@@ -133,3 +134,5 @@ def test_an_uplink_the_base_did_not_fuse_in_its_step_does_not_count_as_connected
     assert h.uplink_delivered()[1, 0]  # the channel did deliver it
     s = summary(h)
     assert s.connected_fraction[0] == pytest.approx(3 / 4) and s.connected_fraction[1:] == [1.0, 1.0, 1.0]
+    drawn = report.plot_connectivity(h)  # the report's "fraction connected so far" ends where the summary's is
+    assert [ax.lines[0].get_ydata()[-1] for ax in drawn.axes] == pytest.approx(s.connected_fraction_alive)

@@ -303,13 +303,15 @@ def plot_connectivity(h: History, title: str | None = None) -> Figure:
             interpolation="nearest",
             extent=(t[0] if K else 0, t[-1] if K else 1, 0, 1),
         )
-        running = np.cumsum(up[:, j]) / np.maximum(np.cumsum(alive), 1)
+        running = np.cumsum(h.connected[:, j]) / np.maximum(np.cumsum(alive), 1)  # connected_fraction's N_b[k]
         ax.plot(t, running, color="black", lw=1.5)
         ax.set_ylim(0, 1.05)
         ax.set_ylabel(f"robot {j}", rotation=0, ha="right", va="center")
         ax.set_yticks([0, 1])
     axes[-1, 0].set_xlabel(TIME_AXIS)
-    axes[0, 0].set_title(title or "uplink to the base: green delivered, red dropped; line = fraction connected so far")
+    axes[0, 0].set_title(
+        title or "uplink to the base: green delivered, red dropped; line = fraction connected (fused) so far"
+    )
     return fig
 
 
