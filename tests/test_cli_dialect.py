@@ -177,20 +177,28 @@ def test_progress_is_off_when_piped_and_transient_on_a_terminal(recording: Path,
     assert piped.returncode == 0 and piped.stderr == ""
     late = tmp_path / "late.py"
     late.write_text(LATE_FAILURE)
-    ok, _ = on_a_terminal("sim", "--steps", "1500")  # a few seconds: past the spinner's one-second delay
+    ok, _ = on_a_terminal("sim", "--steps", "5000")  # a few seconds: past the spinner's one-second delay
     assert ok == 0 and "simulating fig3" in _, _  # the spinner was drawn
-    code, text = on_a_terminal("sim", "--steps", "1500", "--set", f"controller={late}:fails_late")
+    # fails two seconds into the run (not at a step: a faster step must not end the run before the spinner shows)
+    code, text = on_a_terminal("sim", "--steps", "1000000", "--set", f"controller={late}:fails_late")
     lines = [ln for ln in text.splitlines() if ln.strip()]
     assert code == 5 and "simulating fig3" in text, lines
     assert lines[-1].startswith("commnav: error: controller") and "fails_late" in lines[-1], lines
 
 
 LATE_FAILURE = """\
+import time
+
 import numpy as np
 
 
+START = []
+
+
 def fails_late(obs):
-    if obs.step == 1490:
+    if not START:  # the first call: the run has started
+        START.append(time.monotonic())
+    if time.monotonic() - START[0] > 2.0:
         raise RuntimeError("late")
     return np.zeros((len(obs.controlled), 2))
 """
